@@ -1,0 +1,258 @@
+"""The articulated-asset data model: links, joints, textured meshes.
+
+Conventions: SI units (metres, radians, kilograms); poses are (4, 4) float64
+homogeneous transforms; every mesh is stored in the *object frame at the rest
+pose* (all joints at 0, which is how PartNet-Mobility stores its geometry), so
+geometry code never has to walk the tree to compare two parts.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from artiaug.errors import UrdfError
+from artiaug.transforms import apply, axis_angle, translation
+
+JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
+MOVABLE_TYPES = ("revolute", "continuous", "prismatic")
+
+
+@dataclass(frozen=True)
+class Material:
+    """One ``newmtl`` block of an MTL file.
+
+    ``statements`` are the block's lines as (keyword, value) pairs, texture maps
+    (``map_Kd`` ...) excluded; ``textures`` maps those keywords to absolute paths.
+    """
+
+    name: str
+    statements: tuple[tuple[str, str], ...]
+    textures: tuple[tuple[str, Path], ...]
+
+
+@dataclass
+class SurfaceMesh:
+    """A triangle mesh with the texture data of the OBJ it came from.
+
+    Attributes:
+        vertices: (V, 3) float64, metres, object frame at rest.
+        faces: (F, 3) int64 indices into ``vertices``, counter-clockwise outward.
+        normals: (N, 3) float64 unit vertex normals of the OBJ (may be empty).
+        face_normals: (F, 3) int64 indices into ``normals``, -1 where the OBJ had none.
+        uvs: (T, 2) float64 texture coordinates (may be empty).
+        face_uvs: (F, 3) int64 indices into ``uvs``, -1 where the OBJ had none.
+        face_materials: (F,) int64 indices into ``materials``, -1 for no material.
+        materials: the materials the faces use, in first-use order.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    normals: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    face_normals: np.ndarray | None = None
+    uvs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    face_uvs: np.ndarray | None = None
+    face_materials: np.ndarray | None = None
+    materials: tuple[Material, ...] = ()
+
+    def __post_init__(self) -> None:
+        self.vertices = np.asarray(self.vertices, dtype=np.float64).reshape(-1, 3)
+        self.faces = np.asarray(self.faces, dtype=np.int64).reshape(-1, 3)
+        self.normals = np.asarray(self.normals, dtype=np.float64).reshape(-1, 3)
+        self.uvs = np.asarray(self.uvs, dtype=np.float64).reshape(-1, 2)
+        nf = len(self.faces)
+        if self.face_normals is None:
+            self.face_normals = np.full((nf, 3), -1, dtype=np.int64)
+        if self.face_uvs is None:
+            self.face_uvs = np.full((nf, 3), -1, dtype=np.int64)
+        if self.face_materials is None:
+            self.face_materials = np.full(nf, -1, dtype=np.int64)
+
+    def transformed(self, transform: np.ndarray) -> SurfaceMesh:
+        """The mesh under a rigid (4, 4) transform; normals rotate with it."""
+        return replace(self, vertices=apply(transform, self.vertices),
+                       normals=self.normals @ transform[:3, :3].T)
+
+    def with_vertices(self, vertices: np.ndarray) -> SurfaceMesh:
+        """Same topology, UVs and materials on new (V, 3) vertex positions."""
+        return replace(self, vertices=np.asarray(vertices, dtype=np.float64))
+
+
+@dataclass
+class Visual:
+    """One visual mesh of a link; ``name`` is PartNet-Mobility's part name (``blade-5``)."""
+
+    name: str | None
+    mesh: SurfaceMesh
+    source: Path | None = None
+
+
+@dataclass
+class Link:
+    """A rigid link.
+
+    ``label`` and ``motion`` come from ``semantics.txt`` (``link_0 hinge leg``:
+    motion ``hinge``, label ``leg``); ``None`` where unknown.
+    """
+
+    name: str
+    visuals: list[Visual] = field(default_factory=list)
+    label: str | None = None
+    motion: str | None = None
+
+
+@dataclass
+class Joint:
+    """A joint between two links.
+
+    Attributes:
+        origin: (4, 4) pose of the child link frame in the parent link frame at q = 0.
+        axis: (3,) unit axis in the child frame (URDF convention).
+        lower, upper: limits in radians (revolute) or metres (prismatic); for a
+            continuous or fixed joint both are 0 and ``limited`` is False.
+    """
+
+    name: str
+    type: str
+    parent: str
+    child: str
+    origin: np.ndarray
+    axis: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0]))
+    lower: float = 0.0
+    upper: float = 0.0
+    effort: float = 0.0
+    velocity: float = 0.0
+
+    @property
+    def movable(self) -> bool:
+        return self.type in MOVABLE_TYPES
+
+    @property
+    def limited(self) -> bool:
+        return self.type in ("revolute", "prismatic")
+
+    def motion(self, q: float) -> np.ndarray:
+        """(4, 4) motion of the child frame for joint value ``q`` (radians or metres)."""
+        if self.type in ("revolute", "continuous"):
+            return axis_angle(self.axis, q)
+        if self.type == "prismatic":
+            return translation(self.axis / np.linalg.norm(self.axis) * q)
+        return np.eye(4)
+
+
+@dataclass
+class Asset:
+    """An articulated object.
+
+    ``links`` keeps URDF order; ``joints`` form a tree rooted at :attr:`root`.
+    Meshes are in the object frame (the root link frame) at the rest pose.
+    """
+
+    name: str
+    links: dict[str, Link]
+    joints: list[Joint]
+    object_id: str = ""
+    category: str = ""
+    source: Path | None = None
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.root  # noqa: B018 - checks the tree on construction
+
+    @property
+    def root(self) -> str:
+        """Name of the root link; raises :class:`UrdfError` if the joints do not form a tree."""
+        return check_tree(self.links, self.joints, self.source)
+
+    def joint(self, name: str) -> Joint:
+        for j in self.joints:
+            if j.name == name:
+                return j
+        raise KeyError(name)
+
+    def child_joints(self, link: str) -> list[Joint]:
+        return [j for j in self.joints if j.parent == link]
+
+    def parent_joint(self, link: str) -> Joint | None:
+        for j in self.joints:
+            if j.child == link:
+                return j
+        return None
+
+    def walk(self) -> Iterator[str]:
+        """Link names parent before child (depth first, URDF order among siblings)."""
+        stack = [self.root]
+        while stack:
+            name = stack.pop()
+            yield name
+            stack.extend(reversed([j.child for j in self.child_joints(name)]))
+
+    def link_transforms(self, q: dict[str, float] | None = None) -> dict[str, np.ndarray]:
+        """Forward kinematics: (4, 4) pose of each link frame in the object frame.
+
+        ``q`` maps joint names to values (radians or metres); missing joints are at 0.
+        """
+        q = q or {}
+        out = {self.root: np.eye(4)}
+        for name in self.walk():
+            for j in self.child_joints(name):
+                out[j.child] = out[name] @ j.origin @ j.motion(q.get(j.name, 0.0))
+        return out
+
+    def movable_joints(self) -> list[Joint]:
+        return [j for j in self.joints if j.movable]
+
+    def all_vertices(self) -> np.ndarray:
+        """(V, 3) every visual vertex of the object at rest, metres."""
+        chunks = [v.mesh.vertices for link in self.links.values() for v in link.visuals]
+        return np.concatenate(chunks) if chunks else np.zeros((0, 3))
+
+    def bbox_diagonal(self) -> float:
+        """Length of the axis-aligned bounding-box diagonal at rest, metres."""
+        v = self.all_vertices()
+        return float(np.linalg.norm(v.max(0) - v.min(0))) if len(v) else 0.0
+
+
+def check_tree(links: dict[str, Link], joints: list[Joint], source: Path | None = None) -> str:
+    """Check that ``joints`` connect ``links`` into one tree; return the root link's name.
+
+    Raises :class:`UrdfError` naming the joint or link at fault.
+    """
+    where = source
+    parents: dict[str, str] = {}
+    names: set[str] = set()
+    for j in joints:
+        if j.name in names:
+            raise UrdfError("two joints share this name", path=where, element=f"joint '{j.name}'",
+                            fix="give every joint a unique name")
+        names.add(j.name)
+        for role, link in (("parent", j.parent), ("child", j.child)):
+            if link not in links:
+                raise UrdfError(f"{role} link '{link}' is not defined", path=where,
+                                element=f"joint '{j.name}'", fix=f"add <link name=\"{link}\"/> or fix the name")
+        if j.child in parents:
+            raise UrdfError(f"link '{j.child}' has two parents ('{parents[j.child]}' and '{j.parent}')",
+                            path=where, element=f"joint '{j.name}'",
+                            fix="each link may be the child of one joint only")
+        parents[j.child] = j.parent
+    roots = [name for name in links if name not in parents]
+    if len(roots) != 1:
+        # with one parent per link, no root means a cycle; several roots mean a forest
+        if not roots:
+            raise UrdfError("the joints form a cycle (no link is without a parent)", path=where,
+                            element="<robot>", fix="remove the joint that closes the loop")
+        raise UrdfError(f"links {sorted(roots)} are not connected to one tree", path=where,
+                        element="<robot>", fix="connect every link to the root with a joint")
+    for start in parents:
+        seen = {start}
+        node = start
+        while node in parents:
+            node = parents[node]
+            if node in seen:
+                raise UrdfError(f"the joints form a cycle through link '{node}'", path=where,
+                                element="<robot>", fix="remove the joint that closes the loop")
+            seen.add(node)
+    return roots[0]

@@ -1,0 +1,157 @@
+"""The ``artiaug`` command line: one thin command per stage.
+
+Each command parses options, builds the stage's config, calls one function of
+:mod:`artiaug.pipeline`, and prints a summary table. Errors of the
+:class:`~artiaug.errors.ArtiaugError` family are caught here only, printed as
+one line, and end the program with status 2; a failed validation ends it with 1.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from functools import wraps
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.logging import RichHandler
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from artiaug import pipeline
+from artiaug.errors import ArtiaugError
+from artiaug.io.workfolder import write_json
+from artiaug.validate import ValidateConfig
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="Generate simulator-ready articulated objects from a few PartNet-Mobility examples.")
+console = Console(stderr=True)
+log = logging.getLogger("artiaug")
+
+
+@app.callback()
+def main(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Show debug logging.")] = False) -> None:
+    logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO, format="%(message)s",
+                        handlers=[RichHandler(console=console, show_path=False, show_time=False)], force=True)
+
+
+def _command(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """Run ``fn``, turning an ArtiaugError into one red line and exit status 2."""
+
+    @wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except ArtiaugError as exc:
+            console.print(f"[bold red]error:[/] {exc}", highlight=False)
+            raise typer.Exit(2) from None
+
+    return wrapper
+
+
+@contextmanager
+def _progress(label: str, total: int) -> Iterator[Callable[[str], None]]:
+    with Progress(TextColumn(f"{label} [bold]{{task.fields[item]}}"), BarColumn(), MofNCompleteColumn(),
+                  TimeElapsedColumn(), console=console, transient=True) as bar:
+        task = bar.add_task(label, total=total, item="")
+        first = [True]
+
+        def step(item: str) -> None:
+            if not first[0]:
+                bar.advance(task)
+            first[0] = False
+            bar.update(task, item=item)
+
+        yield step
+
+
+@app.command()
+@_command
+def ingest(
+    data: Annotated[Path, typer.Argument(help="PartNet-Mobility dataset/ folder or one object folder.")],
+    category: Annotated[str, typer.Option(help="Category to take (meta.json model_cat).")],
+    work: Annotated[Path | None, typer.Option(help="Work folder [default: work/<Category>].")] = None,
+) -> None:
+    """Read a category's objects, group them by kinematic structure and match their links."""
+    from artiaug.io.dataset import find_objects
+
+    work = work or pipeline.default_work(category)
+    folders, _ = find_objects(data, category)
+    with _progress("ingest", len(folders)) as step:
+        summary = pipeline.ingest(data, category, work, progress=step)
+    table = Table(title=f"{category}: {len(summary.objects)} objects taken, {len(summary.skipped)} skipped")
+    for col in ("object", "links", "joints", "faces", "group"):
+        table.add_column(col)
+    group_of = {m: i for i, g in enumerate(summary.groups) for m in g.members}
+    for rec in summary.objects:
+        joints = ", ".join(f"{j['type']}" for j in rec.joints if j["type"] != "fixed")
+        table.add_row(rec.object_id, str(len(rec.links)), joints, str(rec.faces), str(group_of[rec.object_id]))
+    console.print(table)
+    for i, g in enumerate(summary.groups):
+        console.print(f"group {i} {g.signature}: {len(g.members)} objects, parts {', '.join(g.part_keys)}")
+    for skip in summary.skipped:
+        console.print(f"[yellow]skipped[/] {skip.folder}: {skip.reason}", highlight=False)
+    console.print(f"wrote {work / pipeline.INGEST_FILE}")
+
+
+@app.command()
+@_command
+def convert(
+    object_dir: Annotated[Path, typer.Argument(help="A PartNet-Mobility object folder.")],
+    out_dir: Annotated[Path, typer.Argument(help="Folder to write (must not exist unless --force).")],
+    force: Annotated[bool, typer.Option(help="Replace an existing output folder.")] = False,
+    density: Annotated[float, typer.Option(help="Density for link masses, kg/m^3.")] = 500.0,
+) -> None:
+    """Write one object back, shape unchanged, as a sim-ready URDF + OBJ folder."""
+    from artiaug.simready import SimReadyConfig
+
+    out = pipeline.convert(object_dir, out_dir, config=SimReadyConfig(density=density), force=force)
+    console.print(f"wrote {out}")
+
+
+@app.command()
+@_command
+def validate(
+    asset_dirs: Annotated[list[Path], typer.Argument(help="Folders with a mobility.urdf.")],
+    report: Annotated[Path | None, typer.Option(help="Write the JSON report here.")] = None,
+    steps: Annotated[int, typer.Option(help="Joint values per sweep.")] = 64,
+    tolerance: Annotated[float, typer.Option(help="Allowed new penetration, fraction of bbox diagonal.")] = 0.01,
+    pybullet: Annotated[bool, typer.Option(help="Also load each asset in PyBullet.")] = True,
+) -> None:
+    """Load in MuJoCo and PyBullet, sweep every joint, check penetration and dynamics."""
+    config = ValidateConfig(steps=steps, tolerance=tolerance, pybullet=pybullet)
+    with _progress("validate", len(asset_dirs)) as step:
+        reports = pipeline.validate(asset_dirs, config, progress=step)
+    table = Table(title=f"{sum(r.passed for r in reports)}/{len(reports)} assets pass")
+    for col in ("asset", "result", "worst new penetration", "at rest", "detail"):
+        table.add_column(col)
+    for r in reports:
+        worst = f"{r.worst.fraction:.2%} {r.worst.body_a}|{r.worst.body_b}" if r.worst else "-"
+        rest = ", ".join(f"{k} {v:.1%}" for k, v in r.rest_contacts.items() if v > tolerance) or "-"
+        table.add_row(Path(r.path).name, "[green]pass[/]" if r.passed else "[red]FAIL[/]", worst, rest,
+                      "" if r.passed else r.summary())
+    console.print(table)
+    if report:
+        write_json(report, {"config": config, "passed": sum(r.passed for r in reports), "total": len(reports),
+                            "assets": reports})
+        console.print(f"wrote {report}")
+    if not all(r.passed for r in reports):
+        raise typer.Exit(1)
+
+
+@app.command("demo-data")
+@_command
+def demo_data(
+    out: Annotated[Path, typer.Argument(help="Folder to write the objects into.")],
+    category: Annotated[str, typer.Option(help="Scissors, StorageFurniture or Eyeglasses.")] = "Scissors",
+    count: Annotated[int, typer.Option(min=1, help="Number of objects.")] = 6,
+    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    force: Annotated[bool, typer.Option(help="Replace existing object folders.")] = False,
+) -> None:
+    """Write procedural objects in PartNet-Mobility layout (no dataset needed)."""
+    with _progress("demo-data", count) as step:
+        written = pipeline.demo_data(out, category, count, seed, force=force, progress=step)
+    console.print(f"wrote {len(written)} {category} objects under {out}")

@@ -1,0 +1,111 @@
+"""PartNet-Mobility folders: ``dataset/<id>/`` with ``mobility.urdf``, ``meta.json``, ``semantics.txt``."""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+from artiaug.asset import Asset
+from artiaug.errors import ArtiaugError, DatasetError
+from artiaug.io.urdf import read_urdf
+
+log = logging.getLogger(__name__)
+
+URDF_NAME = "mobility.urdf"
+
+
+def read_meta(folder: Path) -> dict:
+    """``meta.json`` of an object folder as a dict ({} if absent)."""
+    path = folder / "meta.json"
+    if not path.is_file():
+        return {}
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise DatasetError(f"invalid JSON: {exc}", path=path, fix="repair or remove meta.json") from exc
+    if not isinstance(meta, dict):
+        raise DatasetError("meta.json is not a JSON object", path=path, fix="repair or remove meta.json")
+    return meta
+
+
+def read_semantics(folder: Path) -> dict[str, tuple[str, str]]:
+    """``semantics.txt`` lines ``link_0 hinge leg`` -> {link name: (motion, label)} ({} if absent)."""
+    path = folder / "semantics.txt"
+    if not path.is_file():
+        return {}
+    labels = {}
+    for line in path.read_text(encoding="utf-8", errors="replace").splitlines():
+        parts = line.split()
+        if len(parts) >= 3:
+            labels[parts[0]] = (parts[1], " ".join(parts[2:]))
+    return labels
+
+
+def load_object(folder: Path) -> Asset:
+    """Read one PartNet-Mobility object folder into an :class:`Asset`."""
+    folder = Path(folder).resolve()
+    if not folder.is_dir():
+        raise DatasetError("is not a folder", path=folder, fix="give a PartNet-Mobility object folder")
+    urdf = folder / URDF_NAME
+    if not urdf.is_file():
+        raise DatasetError(f"no {URDF_NAME} in the object folder", path=folder,
+                           fix="give a PartNet-Mobility object folder (dataset/<id>/)")
+    meta = read_meta(folder)
+    asset = read_urdf(urdf, folder)
+    for name, (motion, label) in read_semantics(folder).items():
+        if name in asset.links:
+            asset.links[name].motion = motion
+            asset.links[name].label = label
+    asset.object_id = folder.name
+    asset.category = str(meta.get("model_cat", ""))
+    asset.meta = meta
+    return asset
+
+
+@dataclass(frozen=True)
+class Skip:
+    """An object folder that was not taken, and why."""
+
+    folder: Path
+    reason: str
+
+
+def find_objects(data: Path, category: str | None) -> tuple[list[Path], list[Skip]]:
+    """Object folders under ``data`` (a ``dataset/`` folder or one object folder).
+
+    With ``category``, only folders whose ``meta.json`` ``model_cat`` matches
+    (case-insensitive) are returned; the others are skipped silently unless
+    ``data`` is a single object, whose mismatch is an error.
+    """
+    data = Path(data).resolve()
+    if not data.is_dir():
+        raise DatasetError("does not exist or is not a folder", path=data,
+                           fix="give a PartNet-Mobility dataset/ folder or one object folder")
+    if (data / URDF_NAME).is_file():
+        folders = [data]
+    else:
+        folders = sorted((p for p in data.iterdir() if p.is_dir()), key=_id_order)
+    found: list[Path] = []
+    skipped: list[Skip] = []
+    for folder in folders:
+        if not (folder / URDF_NAME).is_file():
+            continue
+        try:
+            meta = read_meta(folder)
+        except ArtiaugError as exc:
+            skipped.append(Skip(folder, str(exc)))
+            continue
+        cat = str(meta.get("model_cat", ""))
+        if category and cat.lower() != category.lower():
+            if folders == [data]:
+                raise DatasetError(f"object is a '{cat or 'unknown'}', not a '{category}'", path=data / "meta.json",
+                                   element="model_cat", fix=f"pass --category {cat} or another object")
+            continue
+        found.append(folder)
+    return found, skipped
+
+
+def _id_order(path: Path) -> tuple[int, str]:
+    return (int(path.name), "") if path.name.isdigit() else (1 << 62, path.name)

@@ -1,0 +1,209 @@
+"""Writing a :class:`~artiaug.simready.SimReadyAsset` as a PartNet-Mobility-style folder.
+
+Layout::
+
+    OUT/mobility.urdf             written with lxml from urdf_templates/mobility.urdf
+    OUT/textured_objs/*.obj|.mtl  visual meshes (one per <visual>, unique basenames)
+                                  and convex collision meshes, all in link frames
+    OUT/images/*                  every texture the materials reference
+    OUT/meta.json                 source id, category, provenance
+    OUT/semantics.txt             link motion and label, as in PartNet-Mobility
+
+The folder is written under a temporary name beside OUT and renamed into place,
+so a failure leaves no half-written output.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from lxml import etree
+
+from artiaug import __version__
+from artiaug.asset import Asset
+from artiaug.errors import ArtiaugError, ExportError
+from artiaug.io.obj import write_obj
+from artiaug.io.urdf import parse_xml
+from artiaug.simready import Hull, Inertial, SimReadyAsset
+from artiaug.transforms import to_xyz_rpy
+
+log = logging.getLogger(__name__)
+
+MESH_DIR = "textured_objs"
+IMAGE_DIR = "images"
+
+
+def template_path(name: str = "mobility.urdf") -> Path:
+    """Path of a URDF skeleton: inside the installed package, or the repository's urdf_templates/."""
+    here = Path(__file__).resolve().parents[1]
+    for candidate in (here / "urdf_templates" / name, here.parent / "urdf_templates" / name):
+        if candidate.is_file():
+            return candidate
+    raise ExportError(f"URDF template '{name}' is missing", path=here.parent / "urdf_templates",
+                      fix="reinstall artiaug")
+
+
+def _num(value: float) -> str:
+    """Shortest text that reads back as the same float64."""
+    return repr(float(value))
+
+
+def _fmt(values: np.ndarray) -> str:
+    return " ".join(_num(v) for v in np.atleast_1d(values))
+
+
+def _origin(parent: etree._Element, xyz: np.ndarray, rpy: np.ndarray) -> None:
+    etree.SubElement(parent, "origin", xyz=_fmt(xyz), rpy=_fmt(rpy))
+
+
+def _inertial_element(link: etree._Element, inertial: Inertial) -> None:
+    node = etree.SubElement(link, "inertial")
+    _origin(node, inertial.com, np.zeros(3))
+    etree.SubElement(node, "mass", value=f"{inertial.mass:.12g}")
+    i = inertial.inertia
+    etree.SubElement(node, "inertia", ixx=f"{i[0, 0]:.12g}", ixy=f"{i[0, 1]:.12g}", ixz=f"{i[0, 2]:.12g}",
+                     iyy=f"{i[1, 1]:.12g}", iyz=f"{i[1, 2]:.12g}", izz=f"{i[2, 2]:.12g}")
+
+
+def _mesh_element(parent: etree._Element, tag: str, filename: str, name: str | None) -> None:
+    node = etree.SubElement(parent, tag, **({"name": name} if name else {}))
+    _origin(node, np.zeros(3), np.zeros(3))
+    geometry = etree.SubElement(node, "geometry")
+    etree.SubElement(geometry, "mesh", filename=filename)
+
+
+def build_urdf(asset: Asset, inertials: dict[str, Inertial], visual_files: dict[str, list[str]],
+               collision_files: dict[str, list[str]]) -> etree._ElementTree:
+    """The URDF tree: template skeleton + links (inertial, visuals, collisions) + joints."""
+    robot = parse_xml(template_path())
+    robot.set("name", asset.name)
+    used: set[str] = set()
+    for name, link in asset.links.items():
+        node = etree.SubElement(robot, "link", name=name)
+        _inertial_element(node, inertials[name])
+        for visual, filename in zip(link.visuals, visual_files[name], strict=True):
+            _mesh_element(node, "visual", filename, _unique(visual.name, used))
+        for filename in collision_files[name]:
+            _mesh_element(node, "collision", filename, None)
+    for joint in asset.joints:
+        node = etree.SubElement(robot, "joint", name=joint.name, type=joint.type)
+        xyz, rpy = to_xyz_rpy(joint.origin)
+        _origin(node, xyz, rpy)
+        if joint.type != "fixed":
+            etree.SubElement(node, "axis", xyz=_fmt(joint.axis))
+        etree.SubElement(node, "parent", link=joint.parent)
+        etree.SubElement(node, "child", link=joint.child)
+        if joint.type in ("revolute", "prismatic"):
+            etree.SubElement(node, "limit", lower=_num(joint.lower), upper=_num(joint.upper),
+                             effort=_num(joint.effort), velocity=_num(joint.velocity))
+    etree.indent(robot, space="  ")
+    return etree.ElementTree(robot)
+
+
+def _unique(name: str | None, used: set[str]) -> str | None:
+    """``name``, or ``name.k`` if taken: simulators need unique geom names (see :func:`part_name`)."""
+    if name is None:
+        return None
+    candidate, k = name, 1
+    while candidate in used:
+        candidate, k = f"{name}.{k}", k + 1
+    used.add(candidate)
+    return candidate
+
+
+def part_name(visual_name: str | None) -> str | None:
+    """PartNet-Mobility part name of a ``<visual name>`` written by :func:`build_urdf` (``handle-6.2`` -> ``handle-6``)."""
+    if visual_name is None:
+        return None
+    stem, dot, suffix = visual_name.rpartition(".")
+    return stem if dot and suffix.isdigit() else visual_name
+
+
+def _safe_stem(text: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in text)
+
+
+def _write_hull(hull: Hull, path: Path) -> None:
+    lines = [f"v {x:.10g} {y:.10g} {z:.10g}" for x, y, z in hull.vertices]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in hull.faces]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def _write_folder(sim: SimReadyAsset, folder: Path, provenance: dict) -> None:
+    asset = sim.asset
+    (folder / MESH_DIR).mkdir(parents=True)
+    textures: dict[Path, str] = {}
+    for link in asset.links.values():
+        for visual in link.visuals:
+            for material in visual.mesh.materials:
+                for _, src in material.textures:
+                    if src not in textures:
+                        stem, suffix = src.stem, src.suffix
+                        name, k = f"{stem}{suffix}", 1
+                        while name in textures.values():
+                            name, k = f"{stem}_{k}{suffix}", k + 1
+                        textures[src] = name
+    if textures:
+        (folder / IMAGE_DIR).mkdir()
+        for src, name in textures.items():
+            shutil.copyfile(src, folder / IMAGE_DIR / name)
+    references = {src: f"../{IMAGE_DIR}/{name}" for src, name in textures.items()}
+    visual_files: dict[str, list[str]] = {}
+    collision_files: dict[str, list[str]] = {}
+    for name in asset.links:
+        stem = _safe_stem(name)
+        visual_files[name] = []
+        for i, mesh in enumerate(sim.visuals[name]):
+            base = f"{stem}-visual-{i}"
+            write_obj(mesh, folder / MESH_DIR / f"{base}.obj", mtl_name=f"{base}.mtl", texture_names=references)
+            visual_files[name].append(f"{MESH_DIR}/{base}.obj")
+        collision_files[name] = []
+        for i, hull in enumerate(sim.collisions.get(name, [])):
+            base = f"{stem}-collision-{i}"
+            _write_hull(hull, folder / MESH_DIR / f"{base}.obj")
+            collision_files[name].append(f"{MESH_DIR}/{base}.obj")
+    tree = build_urdf(asset, sim.inertials, visual_files, collision_files)
+    tree.write(str(folder / "mobility.urdf"), xml_declaration=True, encoding="utf-8", pretty_print=True)
+    meta = {k: v for k, v in asset.meta.items() if k not in ("artiaug",)}
+    meta.update({"model_cat": asset.category, "source_id": asset.object_id,
+                 "artiaug": {"version": __version__, **provenance}})
+    (folder / "meta.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    lines = [f"{name} {link.motion or _motion(asset, name)} {link.label}"
+             for name, link in asset.links.items() if link.label]
+    (folder / "semantics.txt").write_text("\n".join(lines) + ("\n" if lines else ""), encoding="utf-8")
+
+
+def _motion(asset: Asset, link: str) -> str:
+    joint = asset.parent_joint(link)
+    if joint is None or joint.type == "fixed":
+        return "static"
+    return "slider" if joint.type == "prismatic" else "hinge"
+
+
+def write_asset(sim: SimReadyAsset, out: Path, *, force: bool = False, provenance: dict | None = None) -> Path:
+    """Write ``sim`` as the folder ``out``; refuses to replace an existing one unless ``force``."""
+    out = Path(out).resolve()
+    if out.exists() and not force:
+        raise ExportError("output folder already exists", path=out, fix="pass --force to replace it")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    try:
+        _write_folder(sim, staging / "asset", provenance or {})
+        if out.exists():
+            old = staging / "old"
+            os.replace(out, old)
+        os.replace(staging / "asset", out)
+    except ArtiaugError:
+        raise
+    except OSError as exc:
+        raise ExportError(f"cannot write: {exc.strerror or exc}", path=out,
+                          fix="check free space and permissions") from exc
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return out

@@ -1,0 +1,218 @@
+"""Reading PartNet-Mobility URDFs into :class:`~artiaug.asset.Asset` and writing assets back.
+
+The reader parses with entity expansion, DTD loading and network access off, and
+turns every pose into a (4, 4) matrix at once; strings live only here. Visual
+meshes are placed in the object frame at the rest pose (forward kinematics with
+all joints at 0, the visual ``<origin>`` and ``<mesh scale>`` applied).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+from lxml import etree
+
+from artiaug.asset import JOINT_TYPES, Asset, Joint, Link, SurfaceMesh, Visual
+from artiaug.errors import MeshError, UrdfError
+from artiaug.io.obj import read_obj
+from artiaug.io.paths import resolve_inside
+from artiaug.transforms import from_xyz_rpy
+
+_PARSER_OPTIONS = dict(resolve_entities=False, no_network=True, load_dtd=False, dtd_validation=False,
+                       huge_tree=False, remove_comments=True)
+
+
+def parse_xml(path: Path) -> etree._Element:
+    """Parse an XML file safely; a DOCTYPE (and so any entity) is refused."""
+    if not path.is_file():
+        raise UrdfError("file does not exist", path=path, fix="point to a folder with a mobility.urdf")
+    raw = path.read_bytes()
+    if b"<!DOCTYPE" in raw or b"<!ENTITY" in raw:
+        raise UrdfError("DOCTYPE declarations (and XML entities) are not allowed", path=path,
+                        element="<!DOCTYPE>", fix="remove the DOCTYPE; URDF needs none")
+    parser = etree.XMLParser(**_PARSER_OPTIONS)
+    try:
+        tree = etree.fromstring(raw, parser).getroottree()
+    except etree.XMLSyntaxError as exc:
+        raise UrdfError(f"malformed XML: {exc.msg}", path=path, element=f"line {exc.lineno}",
+                        fix="repair the file; it must be well-formed XML") from exc
+    if tree.docinfo.doctype or tree.docinfo.internalDTD is not None:
+        raise UrdfError("DOCTYPE declarations (and XML entities) are not allowed", path=path,
+                        element="<!DOCTYPE>", fix="remove the DOCTYPE; URDF needs none")
+    return tree.getroot()
+
+
+def _floats(text: str | None, count: int, default: tuple[float, ...], path: Path, element: str) -> np.ndarray:
+    if text is None:
+        return np.array(default, dtype=np.float64)
+    try:
+        values = np.array([float(t) for t in text.split()], dtype=np.float64)
+    except ValueError as exc:
+        raise UrdfError(f"'{text}' is not a list of numbers", path=path, element=element,
+                        fix=f"write {count} numbers separated by spaces") from exc
+    if len(values) != count:
+        raise UrdfError(f"'{text}' has {len(values)} numbers, expected {count}", path=path, element=element,
+                        fix=f"write {count} numbers separated by spaces")
+    if not np.isfinite(values).all():
+        raise UrdfError(f"'{text}' contains NaN or infinity", path=path, element=element,
+                        fix="replace it with finite numbers")
+    return values
+
+
+def _origin(node: etree._Element, path: Path, element: str) -> np.ndarray:
+    origin = node.find("origin")
+    if origin is None:
+        return np.eye(4)
+    xyz = _floats(origin.get("xyz"), 3, (0.0, 0.0, 0.0), path, f"{element} <origin xyz>")
+    rpy = _floats(origin.get("rpy"), 3, (0.0, 0.0, 0.0), path, f"{element} <origin rpy>")
+    return from_xyz_rpy(xyz, rpy)
+
+
+def _scalar(node: etree._Element, attr: str, default: float, path: Path, element: str) -> float:
+    text = node.get(attr)
+    if text is None:
+        return default
+    try:
+        value = float(text)
+    except ValueError as exc:
+        raise UrdfError(f"{attr}='{text}' is not a number", path=path, element=element,
+                        fix="write a finite number") from exc
+    if not math.isfinite(value):
+        raise UrdfError(f"{attr}='{text}' is not finite", path=path, element=element, fix="write a finite number")
+    return value
+
+
+def _read_joint(node: etree._Element, path: Path) -> Joint:
+    name = node.get("name")
+    element = f"joint '{name}'"
+    if not name:
+        raise UrdfError("joint without a name", path=path, element="<joint>", fix="add name=\"...\"")
+    jtype = node.get("type")
+    if jtype not in JOINT_TYPES:
+        raise UrdfError(f"joint type '{jtype}' is not supported", path=path, element=element,
+                        fix=f"use one of {', '.join(JOINT_TYPES)}")
+    parent, child = node.find("parent"), node.find("child")
+    if parent is None or child is None or not parent.get("link") or not child.get("link"):
+        raise UrdfError("joint needs <parent link=...> and <child link=...>", path=path, element=element,
+                        fix="add both elements")
+    axis_node = node.find("axis")
+    axis = _floats(axis_node.get("xyz") if axis_node is not None else None, 3, (1.0, 0.0, 0.0), path,
+                   f"{element} <axis>")
+    if jtype != "fixed":
+        norm = np.linalg.norm(axis)
+        if norm < 1e-12:
+            raise UrdfError("axis is zero", path=path, element=f"{element} <axis>", fix="give a non-zero axis")
+        axis = axis / norm
+    lower = upper = effort = velocity = 0.0
+    limit = node.find("limit")
+    if jtype in ("revolute", "prismatic"):
+        if limit is None:
+            raise UrdfError(f"a {jtype} joint needs <limit lower=... upper=...>", path=path, element=element,
+                            fix="add the limits, or make the joint continuous")
+        lower = _scalar(limit, "lower", 0.0, path, f"{element} <limit>")
+        upper = _scalar(limit, "upper", 0.0, path, f"{element} <limit>")
+        if lower > upper:
+            raise UrdfError(f"lower limit {lower} is above upper limit {upper}", path=path,
+                            element=f"{element} <limit>", fix="swap the two values")
+    if limit is not None:
+        effort = _scalar(limit, "effort", 0.0, path, f"{element} <limit>")
+        velocity = _scalar(limit, "velocity", 0.0, path, f"{element} <limit>")
+    return Joint(name=name, type=jtype, parent=parent.get("link"), child=child.get("link"),
+                 origin=_origin(node, path, element), axis=axis, lower=lower, upper=upper,
+                 effort=effort, velocity=velocity)
+
+
+def _primitive(geometry: etree._Element, path: Path, element: str) -> SurfaceMesh | None:
+    import trimesh
+
+    box, cyl, sph = geometry.find("box"), geometry.find("cylinder"), geometry.find("sphere")
+    if box is not None:
+        mesh = trimesh.creation.box(extents=_floats(box.get("size"), 3, (0, 0, 0), path, f"{element} <box>"))
+    elif cyl is not None:
+        mesh = trimesh.creation.cylinder(radius=_scalar(cyl, "radius", 0.0, path, element),
+                                         height=_scalar(cyl, "length", 0.0, path, element), sections=32)
+    elif sph is not None:
+        mesh = trimesh.creation.icosphere(subdivisions=2, radius=_scalar(sph, "radius", 0.0, path, element))
+    else:
+        return None
+    return SurfaceMesh(vertices=np.asarray(mesh.vertices), faces=np.asarray(mesh.faces))
+
+
+def _read_visual(node: etree._Element, link_tf: np.ndarray, path: Path, root: Path, element: str,
+                 cache: dict[Path, SurfaceMesh]) -> Visual:
+    geometry = node.find("geometry")
+    if geometry is None:
+        raise UrdfError("visual without <geometry>", path=path, element=element, fix="add a <geometry>")
+    local = _origin(node, path, element)
+    mesh_node = geometry.find("mesh")
+    source = None
+    if mesh_node is not None:
+        filename = mesh_node.get("filename")
+        if not filename:
+            raise MeshError("<mesh> without a filename", path=path, element=element, fix="add filename=\"...\"")
+        source = resolve_inside(filename, path.parent, root, referrer=path, element=f"{element} <mesh>")
+        if source.suffix.lower() != ".obj":
+            raise MeshError(f"mesh format '{source.suffix}' is not supported", path=path,
+                            element=f"{element} <mesh>", fix="convert the mesh to OBJ")
+        if not source.is_file():
+            raise MeshError(f"mesh '{filename}' does not exist", path=path, element=f"{element} <mesh>",
+                            fix="restore the file or remove the element")
+        if source not in cache:
+            cache[source] = read_obj(source, root)
+        mesh = cache[source]
+        scale = _floats(mesh_node.get("scale"), 3, (1.0, 1.0, 1.0), path, f"{element} <mesh scale>")
+        if np.any(scale == 0):
+            raise MeshError("mesh scale has a zero component", path=path, element=f"{element} <mesh scale>",
+                            fix="use a non-zero scale")
+        normals = mesh.normals / scale  # inverse transpose of a diagonal scale
+        lengths = np.linalg.norm(normals, axis=1, keepdims=True)
+        normals = np.divide(normals, lengths, out=np.zeros_like(normals), where=lengths > 0)
+        mesh = mesh.with_vertices(mesh.vertices * scale)
+        mesh.normals = normals
+        if np.prod(scale) < 0:  # a mirroring scale flips the winding
+            mesh.faces = mesh.faces[:, ::-1].copy()
+            mesh.face_uvs = mesh.face_uvs[:, ::-1].copy()
+            mesh.face_normals = mesh.face_normals[:, ::-1].copy()
+    else:
+        mesh = _primitive(geometry, path, element)
+        if mesh is None:
+            raise UrdfError("geometry is not a mesh, box, cylinder or sphere", path=path, element=element,
+                            fix="use one of those geometry types")
+    return Visual(name=node.get("name"), mesh=mesh.transformed(link_tf @ local), source=source)
+
+
+def read_urdf(path: Path, root: Path | None = None) -> Asset:
+    """Read a URDF into an :class:`Asset` (meshes in the object frame at rest).
+
+    ``root`` bounds every file reference (default: the URDF's folder).
+    """
+    path = Path(path).resolve()
+    root = (root or path.parent).resolve()
+    robot = parse_xml(path)
+    if robot.tag != "robot":
+        raise UrdfError(f"root element is <{robot.tag}>, not <robot>", path=path, element=f"<{robot.tag}>",
+                        fix="a URDF starts with <robot name=...>")
+    link_nodes: dict[str, etree._Element] = {}
+    for node in robot.findall("link"):
+        name = node.get("name")
+        if not name:
+            raise UrdfError("link without a name", path=path, element="<link>", fix="add name=\"...\"")
+        if name in link_nodes:
+            raise UrdfError("two links share this name", path=path, element=f"link '{name}'",
+                            fix="give every link a unique name")
+        link_nodes[name] = node
+    if not link_nodes:
+        raise UrdfError("no <link> elements", path=path, element="<robot>", fix="a URDF needs at least one link")
+    joints = [_read_joint(node, path) for node in robot.findall("joint")]
+    skeleton = Asset(name=robot.get("name") or path.parent.name,
+                     links={name: Link(name) for name in link_nodes}, joints=joints, source=path)
+    transforms = skeleton.link_transforms()
+    cache: dict[Path, SurfaceMesh] = {}
+    for name, node in link_nodes.items():
+        skeleton.links[name].visuals = [
+            _read_visual(v, transforms[name], path, root, f"link '{name}' <visual> {i}", cache)
+            for i, v in enumerate(node.findall("visual"))
+        ]
+    return skeleton

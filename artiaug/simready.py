@@ -1,0 +1,218 @@
+"""What makes an asset simulator-ready: collision hulls every engine accepts, explicit inertials,
+visual meshes MuJoCo can compile.
+
+All functions work on arrays: points and meshes are (N, 3) float64 metres in the
+frame given by the caller; nothing here reads or writes files.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from artiaug.asset import Asset, SurfaceMesh
+from artiaug.transforms import apply, invert
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SimReadyConfig:
+    """Settings of the sim-ready conversion.
+
+    Attributes:
+        density: kg/m^3 used for every link's mass (hull volume x density).
+        min_thickness: fraction of the object's bounding-box diagonal; a
+            collision hull thinner than this along any direction is thickened to it.
+        flat_visual_offset: fraction of the diagonal; a planar visual mesh gets a
+            back sheet this far behind it so MuJoCo can compute its volume.
+        min_mass: kg, mass given to links with no geometry (helper links).
+    """
+
+    density: float = 500.0
+    min_thickness: float = 2e-3
+    flat_visual_offset: float = 1e-7
+    min_mass: float = 1e-3
+
+
+@dataclass(frozen=True)
+class Hull:
+    """A closed convex triangle mesh: ``vertices`` (V, 3) float64 metres, ``faces`` (F, 3) int64."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+
+
+@dataclass(frozen=True)
+class Inertial:
+    """Mass properties of a link in its own frame.
+
+    Attributes:
+        mass: kg.
+        com: (3,) centre of mass, metres.
+        inertia: (3, 3) inertia tensor about the centre of mass, kg m^2, positive definite.
+    """
+
+    mass: float
+    com: np.ndarray
+    inertia: np.ndarray
+
+
+def _principal(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centre (3,), principal directions (3, 3) as rows, extents (3,) along them."""
+    centre = points.mean(axis=0)
+    centred = points - centre
+    if len(points) >= 2:
+        _, _, vt = np.linalg.svd(centred, full_matrices=True)
+    else:
+        vt = np.eye(3)
+    proj = centred @ vt.T
+    extent = proj.max(axis=0) - proj.min(axis=0) if len(points) else np.zeros(3)
+    return centre, vt, extent
+
+
+def convex_hull(points: np.ndarray, min_thickness: float) -> Hull:
+    """Convex hull of (N, 3) points, thickened to ``min_thickness`` metres where it is flatter.
+
+    Flat, linear and single-point inputs, and inputs qhull rejects, all give a
+    closed hull with positive volume.
+    """
+    import trimesh
+    from scipy.spatial import QhullError
+
+    points = np.unique(np.asarray(points, dtype=np.float64), axis=0)
+    _, directions, extent = _principal(points)
+    for d, e in zip(directions, extent, strict=True):
+        if e < min_thickness:
+            half = 0.5 * (min_thickness - e) * d
+            points = np.concatenate([points + half, points - half])
+    try:
+        hull = trimesh.convex.convex_hull(points)
+    except QhullError:  # nearly degenerate input: let qhull joggle it
+        hull = trimesh.convex.convex_hull(points, qhull_options="QbB Pp QJ")
+    return Hull(np.asarray(hull.vertices, dtype=np.float64), np.asarray(hull.faces, dtype=np.int64))
+
+
+def is_flat(vertices: np.ndarray, tolerance: float) -> bool:
+    """True if (V, 3) vertices lie within ``tolerance`` metres of one plane (or are fewer than 4)."""
+    if len(np.unique(vertices, axis=0)) < 4:
+        return True
+    return bool(_principal(vertices)[2][2] <= tolerance)
+
+
+def with_back_sheet(mesh: SurfaceMesh, offset: float) -> SurfaceMesh:
+    """A planar mesh plus a reversed copy ``offset`` metres behind it.
+
+    The original vertices keep their indices (the copy is appended), UVs and
+    materials are shared, so the mesh renders the same from the front and
+    now also from the back, and has a volume MuJoCo can compute.
+    """
+    _, directions, _ = _principal(mesh.vertices)
+    shift = -offset * directions[2]
+    nv, nn = len(mesh.vertices), len(mesh.normals)
+    back_faces = mesh.faces[:, ::-1] + nv
+    back_normals = mesh.face_normals[:, ::-1].copy()
+    back_normals[back_normals >= 0] += nn
+    return SurfaceMesh(
+        vertices=np.concatenate([mesh.vertices, mesh.vertices + shift]),
+        faces=np.concatenate([mesh.faces, back_faces]),
+        normals=np.concatenate([mesh.normals, -mesh.normals]),
+        face_normals=np.concatenate([mesh.face_normals, back_normals]),
+        uvs=mesh.uvs,
+        face_uvs=np.concatenate([mesh.face_uvs, mesh.face_uvs[:, ::-1]]),
+        face_materials=np.concatenate([mesh.face_materials, mesh.face_materials]),
+        materials=mesh.materials,
+    )
+
+
+@dataclass
+class SimReadyAsset:
+    """An asset with everything the exporter writes besides its visuals.
+
+    Attributes:
+        asset: the articulated asset (visual meshes in the object frame at rest).
+        collisions: {link name: convex hulls in that link's frame}.
+        inertials: {link name: mass properties in that link's frame}.
+        visuals: {link name: visual meshes in that link's frame, made loadable}.
+    """
+
+    asset: Asset
+    collisions: dict[str, list[Hull]]
+    inertials: dict[str, Inertial]
+    visuals: dict[str, list[SurfaceMesh]]
+
+
+def make_sim_ready(asset: Asset, config: SimReadyConfig,
+                   collisions: dict[str, list[Hull]] | None = None) -> SimReadyAsset:
+    """Collision hulls (one per visual mesh unless ``collisions`` is given, in link frames),
+    inertials, and visuals in link frames with planar ones given a back sheet."""
+    diagonal = asset.bbox_diagonal()
+    collisions = collisions if collisions is not None else visual_hulls(asset, config)
+    frames = asset.link_transforms()
+    visuals: dict[str, list[SurfaceMesh]] = {}
+    for name, link in asset.links.items():
+        to_link = invert(frames[name])
+        visuals[name] = []
+        for v in link.visuals:
+            mesh = v.mesh.transformed(to_link)
+            if is_flat(mesh.vertices, 1e-9 * diagonal):
+                mesh = with_back_sheet(mesh, config.flat_visual_offset * diagonal)
+            visuals[name].append(mesh)
+    inertials = {name: inertial(collisions.get(name, []), config) for name in asset.links}
+    return SimReadyAsset(asset, collisions, inertials, visuals)
+
+
+def visual_hulls(asset: Asset, config: SimReadyConfig) -> dict[str, list[Hull]]:
+    """One convex hull per visual mesh, in each link's own frame -> {link name: hulls}."""
+    thickness = config.min_thickness * asset.bbox_diagonal()
+    frames = asset.link_transforms()
+    out: dict[str, list[Hull]] = {}
+    for name, link in asset.links.items():
+        to_link = invert(frames[name])
+        out[name] = [convex_hull(apply(to_link, v.mesh.vertices), thickness) for v in link.visuals]
+    return out
+
+
+def inertial(hulls: list[Hull], config: SimReadyConfig) -> Inertial:
+    """Mass properties of a link from its collision hulls at ``config.density``.
+
+    Overlapping hulls count twice; a link without hulls gets ``config.min_mass``
+    and the inertia of a 1 cm sphere of that mass. The tensor is made positive
+    definite and to satisfy the triangle inequality that every simulator checks.
+    """
+    import trimesh
+
+    masses, coms, tensors = [], [], []
+    for hull in hulls:
+        mesh = trimesh.Trimesh(hull.vertices, hull.faces, process=False)
+        mesh.density = config.density
+        props = mesh.mass_properties
+        if props.mass > 0:
+            masses.append(props.mass)
+            coms.append(np.asarray(props.center_mass))
+            tensors.append(np.asarray(props.inertia))
+    if not masses:
+        radius = 0.01
+        return Inertial(config.min_mass, np.zeros(3), np.eye(3) * 0.4 * config.min_mass * radius**2)
+    m = np.array(masses)
+    total = float(m.sum())
+    com = (m[:, None] * np.array(coms)).sum(0) / total
+    inertia = np.zeros((3, 3))
+    for mi, ci, ti in zip(m, coms, tensors, strict=True):
+        d = ci - com
+        inertia += ti + mi * (np.dot(d, d) * np.eye(3) - np.outer(d, d))
+    inertia = 0.5 * (inertia + inertia.T)
+    evals, evecs = np.linalg.eigh(inertia)
+    floor = max(1e-12, 1e-6 * evals.max())
+    evals = np.maximum(evals, floor)
+    # triangle inequality: each principal moment at most the sum of the other two
+    for k in range(3):
+        others = evals.sum() - evals[k]
+        evals[k] = min(evals[k], others)
+    inertia = evecs @ np.diag(evals) @ evecs.T
+    if total < config.min_mass:
+        inertia *= config.min_mass / total
+        total = config.min_mass
+    return Inertial(total, com, inertia)

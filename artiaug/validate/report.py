@@ -1,0 +1,85 @@
+"""Validation settings and results (plain dataclasses, JSON-ready through :func:`dataclasses.asdict`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class ValidateConfig:
+    """Settings of :func:`~artiaug.validate.validate_asset`.
+
+    Attributes:
+        steps: joint values per sweep, limits included (a continuous joint sweeps one turn).
+        tolerance: new penetration allowed, as a fraction of the object's bounding-box diagonal.
+        dynamics_steps: ``mj_step`` calls of the driven dynamics check.
+        pybullet: also load the asset in PyBullet (DIRECT mode).
+    """
+
+    steps: int = 64
+    tolerance: float = 0.01
+    dynamics_steps: int = 300
+    pybullet: bool = True
+
+
+@dataclass
+class Penetration:
+    """The deepest new penetration found for one body pair.
+
+    Attributes:
+        body_a, body_b: MuJoCo body names (links fused by fixed joints take their parent's name).
+        depth: metres beyond the depth this pair already has in the sweep's rest state.
+        fraction: ``depth`` over the object's bounding-box diagonal.
+        joint: the swept joint; ``value`` its value (radians or metres).
+        context: the other joints' state, e.g. ``rest`` or ``joint_1=upper``.
+    """
+
+    body_a: str
+    body_b: str
+    depth: float
+    fraction: float
+    joint: str
+    value: float
+    context: str
+
+
+@dataclass
+class Check:
+    """One check of one asset: ``name`` (load_mujoco, sweep, dynamics, load_pybullet), outcome, details."""
+
+    name: str
+    passed: bool
+    detail: str = ""
+
+
+@dataclass
+class AssetReport:
+    """Everything validation found about one asset folder.
+
+    Attributes:
+        rest_contacts: body pairs already penetrating at rest, with their depth as a
+            fraction of the diagonal (allowed to stay, reported so a self-penetrating
+            original is visible).
+        worst: the deepest new penetration over all sweeps, passing or not.
+        failures: every pair whose new penetration exceeds the tolerance (worst per pair).
+    """
+
+    path: str
+    passed: bool = False
+    checks: list[Check] = field(default_factory=list)
+    diagonal: float = 0.0
+    rest_contacts: dict[str, float] = field(default_factory=dict)
+    worst: Penetration | None = None
+    failures: list[Penetration] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+
+    def check(self, name: str) -> Check | None:
+        return next((c for c in self.checks if c.name == name), None)
+
+    def summary(self) -> str:
+        """One line: which checks failed, and the worst failing pair."""
+        failed = [c for c in self.checks if not c.passed]
+        if not failed:
+            return "ok"
+        return "; ".join(f"{c.name}: {c.detail}" for c in failed)

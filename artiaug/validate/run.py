@@ -1,0 +1,242 @@
+"""Running the checks: MuJoCo load, joint sweeps with penetration measured against rest, driven
+dynamics, PyBullet load. Only this module and :mod:`artiaug.validate.pybullet_check` import simulators."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from artiaug.errors import ValidationError
+from artiaug.validate.report import AssetReport, Check, Penetration, ValidateConfig
+
+log = logging.getLogger(__name__)
+
+URDF_NAME = "mobility.urdf"
+
+
+@dataclass(frozen=True)
+class _Joint:
+    """A movable MuJoCo joint: name, qpos address, dof address, range (lo, hi), continuous flag."""
+
+    name: str
+    qpos: int
+    dof: int
+    lower: float
+    upper: float
+    continuous: bool
+
+    @property
+    def rest(self) -> float:
+        return float(np.clip(0.0, self.lower, self.upper))
+
+    def values(self, steps: int) -> np.ndarray:
+        """(steps,) joint values over the range (one full turn for a continuous joint)."""
+        if self.continuous:
+            return np.linspace(0.0, 2 * np.pi, steps)
+        return np.linspace(self.lower, self.upper, steps)
+
+
+def load_mujoco(urdf: Path):
+    """Compile ``urdf`` with parent-child contacts enabled -> ``mujoco.MjModel``. Raises on failure."""
+    import mujoco
+
+    spec = mujoco.MjSpec.from_file(str(urdf))
+    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_FILTERPARENT
+    return spec.compile()
+
+
+def _joints(model) -> list[_Joint]:
+    import mujoco
+
+    hinge, slide = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)
+    out = []
+    for j in range(model.njnt):
+        jtype = int(model.jnt_type[j])
+        if jtype not in (hinge, slide):
+            continue
+        limited = bool(model.jnt_limited[j])
+        lo, hi = (float(v) for v in model.jnt_range[j]) if limited else (0.0, 0.0)
+        out.append(_Joint(model.joint(j).name, int(model.jnt_qposadr[j]), int(model.jnt_dofadr[j]), lo, hi,
+                          continuous=not limited and jtype == hinge))
+    return out
+
+
+def _diagonal(model, data) -> float:
+    """Bounding-box diagonal of every mesh geom at the current pose, metres."""
+    import mujoco
+
+    points = []
+    for g in range(model.ngeom):
+        if int(model.geom_type[g]) != int(mujoco.mjtGeom.mjGEOM_MESH):
+            continue
+        mesh = model.geom_dataid[g]
+        start, count = model.mesh_vertadr[mesh], model.mesh_vertnum[mesh]
+        verts = model.mesh_vert[start:start + count].astype(np.float64)
+        points.append(verts @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g])
+    if not points:
+        return 0.0
+    allp = np.concatenate(points)
+    return float(np.linalg.norm(allp.max(0) - allp.min(0)))
+
+
+def _pair_depths(model, data, qpos: np.ndarray) -> dict[tuple[int, int], float]:
+    """Set ``qpos``, run kinematics and collision -> {(body a, body b): deepest penetration, metres}."""
+    import mujoco
+
+    data.qpos[:] = qpos
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_collision(model, data)
+    depths: dict[tuple[int, int], float] = {}
+    for c in data.contact[: data.ncon]:
+        depth = -float(c.dist)
+        if depth <= 0:
+            continue
+        a, b = sorted((int(model.geom_bodyid[c.geom1]), int(model.geom_bodyid[c.geom2])))
+        if a != b and depth > depths.get((a, b), 0.0):
+            depths[(a, b)] = depth
+    return depths
+
+
+def _contexts(joints: list[_Joint], swept: _Joint) -> list[tuple[str, dict[int, float]]]:
+    """States of the other joints for one sweep: at rest, each one alone at each limit, all at each limit."""
+    others = [j for j in joints if j is not swept and not j.continuous]
+    contexts: list[tuple[str, dict[int, float]]] = [("rest", {})]
+    for j in others:
+        contexts.append((f"{j.name}=lower", {j.qpos: j.lower}))
+        contexts.append((f"{j.name}=upper", {j.qpos: j.upper}))
+    if len(others) > 1:
+        contexts.append(("others=lower", {j.qpos: j.lower for j in others}))
+        contexts.append(("others=upper", {j.qpos: j.upper for j in others}))
+    return contexts
+
+
+def sweep(model, config: ValidateConfig, report: AssetReport) -> None:
+    """Sweep every movable joint in every context; record rest contacts, the worst and failing pairs."""
+    import mujoco
+
+    data = mujoco.MjData(model)
+    joints = _joints(model)
+    rest = model.qpos0.copy()
+    for j in joints:
+        rest[j.qpos] = j.rest
+    mujoco.mj_kinematics(model, data)
+    diagonal = report.diagonal
+    tol = config.tolerance * diagonal
+
+    def body(b: int) -> str:
+        return model.body(b).name or "world"
+
+    rest_depths = _pair_depths(model, data, rest)
+    report.rest_contacts = {f"{body(a)}|{body(b)}": d / diagonal for (a, b), d in rest_depths.items()}
+    worst: dict[tuple[int, int], Penetration] = {}
+    overall: Penetration | None = None
+    for j in joints:
+        for label, fixed in _contexts(joints, j):
+            base = rest.copy()
+            for adr, value in fixed.items():
+                base[adr] = value
+            base[j.qpos] = j.rest
+            baseline = _pair_depths(model, data, base)
+            for value in j.values(config.steps):
+                q = base.copy()
+                q[j.qpos] = value
+                for pair, depth in _pair_depths(model, data, q).items():
+                    new = depth - baseline.get(pair, 0.0)
+                    if new <= 0:
+                        continue
+                    p = Penetration(body(pair[0]), body(pair[1]), new, new / diagonal, j.name, float(value), label)
+                    if overall is None or new > overall.depth:
+                        overall = p
+                    if new > tol and (pair not in worst or new > worst[pair].depth):
+                        worst[pair] = p
+    report.worst = overall
+    report.failures = sorted(worst.values(), key=lambda p: -p.depth)
+    if report.failures:
+        f = report.failures[0]
+        detail = (f"{len(report.failures)} body pair(s) penetrate; worst {f.body_a}|{f.body_b} "
+                  f"{f.fraction:.2%} of diagonal at {f.joint}={f.value:.4g} ({f.context})")
+    else:
+        worst_text = f"{overall.fraction:.2%}" if overall else "0%"
+        detail = f"{len(joints)} joint(s), worst new penetration {worst_text} of diagonal"
+    report.checks.append(Check("sweep", not report.failures, detail))
+
+
+def dynamics(model, config: ValidateConfig, report: AssetReport) -> None:
+    """Drive every joint through its range with a PD force for ``config.dynamics_steps`` steps."""
+    import mujoco
+
+    data = mujoco.MjData(model)
+    joints = _joints(model)
+    for j in joints:
+        data.qpos[j.qpos] = j.rest
+    period = config.dynamics_steps * model.opt.timestep
+    omega = 2 * np.pi * 8 / period  # servo bandwidth well above the sweep frequency
+    problems: list[str] = []
+    span = max([1.0] + [j.upper - j.lower for j in joints])
+    for step in range(config.dynamics_steps):
+        t = step * model.opt.timestep
+        phase = 0.5 - 0.5 * np.cos(2 * np.pi * t / period)  # 0 -> 1 -> 0
+        data.qfrc_applied[:] = 0.0
+        for j in joints:
+            target = phase * 2 * np.pi if j.continuous else j.lower + phase * (j.upper - j.lower)
+            inertia = 1.0 / max(float(model.dof_invweight0[j.dof]), 1e-12)  # effective inertia at qpos0
+            err = target - data.qpos[j.qpos]
+            data.qfrc_applied[j.dof] = inertia * (omega**2 * err - 2 * omega * data.qvel[j.dof])
+        mujoco.mj_step(model, data)
+        if not (np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all()):
+            problems.append(f"NaN in the state at step {step}")
+            break
+        if np.abs(data.qvel).max(initial=0.0) > 1e3 * span / period:
+            problems.append(f"velocity blew up to {np.abs(data.qvel).max():.3g} at step {step}")
+            break
+    for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL):
+        count = int(data.warning[w].number)
+        if count:
+            problems.append(f"{w.name} x{count}")
+    detail = "; ".join(problems) if problems else f"{config.dynamics_steps} steps, finite and bounded"
+    report.checks.append(Check("dynamics", not problems, detail))
+
+
+def validate_asset(folder: Path, config: ValidateConfig | None = None) -> AssetReport:
+    """Run every check on one exported folder (``folder/mobility.urdf``) and report all problems."""
+    import mujoco
+
+    config = config or ValidateConfig()
+    folder = Path(folder)
+    urdf = folder / URDF_NAME
+    if not urdf.is_file():
+        raise ValidationError(f"no {URDF_NAME} to validate", path=folder,
+                              fix="give a folder written by 'artiaug convert'")
+    start = time.perf_counter()
+    report = AssetReport(path=str(folder))
+    messages: list[str] = []
+    previous = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(lambda msg: messages.append(str(msg).strip()))
+    try:
+        try:
+            model = load_mujoco(urdf)
+        except (ValueError, mujoco.FatalError) as exc:
+            report.checks.append(Check("load_mujoco", False, str(exc).replace("\n", " ")))
+            model = None
+        if model is not None:
+            report.checks.append(Check("load_mujoco", True, f"{model.nbody} bodies, {model.njnt} joints, "
+                                                             f"{model.ngeom} geoms"))
+            data = mujoco.MjData(model)
+            mujoco.mj_kinematics(model, data)
+            report.diagonal = _diagonal(model, data)
+            sweep(model, config, report)
+            dynamics(model, config, report)
+    finally:
+        mujoco.set_mju_user_warning(previous)
+    report.warnings.extend(messages)
+    if config.pybullet:
+        from artiaug.validate.pybullet_check import load_pybullet
+
+        report.checks.append(load_pybullet(urdf))
+    report.passed = all(c.passed for c in report.checks)
+    report.seconds = time.perf_counter() - start
+    return report

@@ -1,0 +1,86 @@
+"""Shared fixtures: the shared PartNet-Mobility sample (skipped when absent) and tiny inline objects."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_DATASET = Path(os.environ.get("ARTIAUG_SHARED_DATASET", ROOT.parent / "shared" / "partnet_mobility" / "dataset"))
+
+BOX_OBJ = """mtllib box.mtl
+v 0 0 0
+v 1 0 0
+v 1 1 0
+v 0 1 0
+v 0 0 1
+v 1 0 1
+v 1 1 1
+v 0 1 1
+vt 0 0
+vt 1 0
+vt 1 1
+vt 0 1
+usemtl paint
+f 1/1 4/4 3/3 2/2
+f 5/1 6/2 7/3 8/4
+f 1/1 2/2 6/3 5/4
+usemtl raw
+f 2 3 7 6
+f 3 4 8 7
+f 4 1 5 8
+"""
+
+BOX_MTL = """newmtl paint
+Kd 0.8 0.2 0.2
+map_Kd ../images/tex.png
+newmtl raw
+Kd 0.5 0.5 0.5
+"""
+
+HINGE_URDF = """<?xml version="1.0"?>
+<robot name="hinge">
+  <link name="base"/>
+  <link name="body">
+    <visual name="frame-1"><origin xyz="0 0 0"/><geometry><mesh filename="textured_objs/box.obj" scale="0.1 0.1 0.1"/></geometry></visual>
+  </link>
+  <link name="lid">
+    <visual name="lid-2"><origin xyz="-0.1 0 -0.1"/><geometry><mesh filename="textured_objs/box.obj" scale="0.1 0.1 0.02"/></geometry></visual>
+  </link>
+  <joint name="fix" type="fixed"><parent link="base"/><child link="body"/><origin rpy="1.5707963267948966 0 0"/></joint>
+  <joint name="hinge" type="revolute">
+    <origin xyz="0.1 0 0.1"/><axis xyz="0 1 0"/><parent link="body"/><child link="lid"/>
+    <limit lower="-1.5" upper="0" effort="1" velocity="1"/>
+  </joint>
+</robot>
+"""
+
+
+def write_hinge(folder: Path, urdf: str = HINGE_URDF) -> Path:
+    """A two-box hinge object in PartNet-Mobility layout, textured; returns the folder."""
+    from PIL import Image
+
+    (folder / "textured_objs").mkdir(parents=True, exist_ok=True)
+    (folder / "images").mkdir(exist_ok=True)
+    (folder / "textured_objs" / "box.obj").write_text(BOX_OBJ)
+    (folder / "textured_objs" / "box.mtl").write_text(BOX_MTL)
+    Image.new("RGB", (4, 4), (200, 40, 40)).save(folder / "images" / "tex.png")
+    (folder / "mobility.urdf").write_text(urdf)
+    (folder / "meta.json").write_text('{"model_cat": "Box", "anno_id": "1"}')
+    (folder / "semantics.txt").write_text("body free base_body\nlid hinge lid\n")
+    return folder
+
+
+@pytest.fixture
+def hinge_dir(tmp_path: Path) -> Path:
+    return write_hinge(tmp_path / "hinge")
+
+
+@pytest.fixture(scope="session")
+def shared_dataset() -> Path:
+    if not SHARED_DATASET.is_dir():
+        pytest.skip(f"shared PartNet-Mobility sample not found at {SHARED_DATASET} "
+                    "(set ARTIAUG_SHARED_DATASET to its dataset/ folder)")
+    return SHARED_DATASET

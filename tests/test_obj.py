@@ -1,0 +1,43 @@
+from pathlib import Path
+
+import numpy as np
+
+from artiaug.io.obj import read_obj, write_obj
+from tests.conftest import write_hinge
+
+
+def test_read_obj_triangulates_and_keeps_uvs_and_materials(tmp_path: Path):
+    folder = write_hinge(tmp_path / "o")
+    mesh = read_obj(folder / "textured_objs" / "box.obj", folder)
+    assert mesh.vertices.shape == (8, 3)
+    assert mesh.faces.shape == (12, 3)
+    assert [m.name for m in mesh.materials] == ["paint", "raw"]
+    assert (mesh.face_materials[:6] == 0).all() and (mesh.face_materials[6:] == 1).all()
+    assert (mesh.face_uvs[:6] >= 0).all() and (mesh.face_uvs[6:] == -1).all()
+    assert mesh.materials[0].textures[0][1] == (folder / "images" / "tex.png").resolve()
+
+
+def test_obj_round_trip_keeps_topology_uvs_and_materials(tmp_path: Path):
+    folder = write_hinge(tmp_path / "o")
+    mesh = read_obj(folder / "textured_objs" / "box.obj", folder)
+    out = tmp_path / "out"
+    out.mkdir()
+    tex = mesh.materials[0].textures[0][1]
+    write_obj(mesh, out / "m.obj", mtl_name="m.mtl", texture_names={tex: "tex.png"})
+    (out / "tex.png").write_bytes(tex.read_bytes())
+    again = read_obj(out / "m.obj", out)
+    assert np.array_equal(again.faces, mesh.faces)
+    assert np.allclose(again.vertices, mesh.vertices)
+    assert [m.name for m in again.materials] == ["paint", "raw"]
+    assert np.array_equal(again.face_materials, mesh.face_materials)
+    # faces without UVs got a placeholder so simulators keep the others
+    assert (again.face_uvs >= 0).all()
+    assert np.allclose(again.uvs[again.face_uvs[:6]], mesh.uvs[mesh.face_uvs[:6]])
+    assert "map_Kd tex.png" in (out / "m.mtl").read_text()
+
+
+def test_negative_indices(tmp_path: Path):
+    p = tmp_path / "n.obj"
+    p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf -4 -3 -2\nf -4 -2 -1\n")
+    mesh = read_obj(p, tmp_path)
+    assert mesh.faces.tolist() == [[0, 1, 2], [0, 2, 3]]
