@@ -64,10 +64,8 @@ def _principal(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Centre (3,), principal directions (3, 3) as rows, extents (3,) along them."""
     centre = points.mean(axis=0)
     centred = points - centre
-    if len(points) >= 2:
-        _, _, vt = np.linalg.svd(centred, full_matrices=True)
-    else:
-        vt = np.eye(3)
+    _, vecs = np.linalg.eigh(centred.T @ centred)  # ascending eigenvalues
+    vt = vecs[:, ::-1].T  # (3, 3) rows: widest direction first
     proj = centred @ vt.T
     extent = proj.max(axis=0) - proj.min(axis=0) if len(points) else np.zeros(3)
     return centre, vt, extent

@@ -47,11 +47,11 @@ HINGE_URDF = """<?xml version="1.0"?>
     <visual name="frame-1"><origin xyz="0 0 0"/><geometry><mesh filename="textured_objs/box.obj" scale="0.1 0.1 0.1"/></geometry></visual>
   </link>
   <link name="lid">
-    <visual name="lid-2"><origin xyz="-0.1 0 -0.1"/><geometry><mesh filename="textured_objs/box.obj" scale="0.1 0.1 0.02"/></geometry></visual>
+    <visual name="lid-2"><origin xyz="-0.1 0.001 0"/><geometry><mesh filename="textured_objs/box.obj" scale="0.1 0.02 0.1"/></geometry></visual>
   </link>
   <joint name="fix" type="fixed"><parent link="base"/><child link="body"/><origin rpy="1.5707963267948966 0 0"/></joint>
   <joint name="hinge" type="revolute">
-    <origin xyz="0.1 0 0.1"/><axis xyz="0 1 0"/><parent link="body"/><child link="lid"/>
+    <origin xyz="0.1 0.1 0"/><axis xyz="0 0 1"/><parent link="body"/><child link="lid"/>
     <limit lower="-1.5" upper="0" effort="1" velocity="1"/>
   </joint>
 </robot>

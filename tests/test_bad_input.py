@@ -35,7 +35,7 @@ CASES = {
               .replace('<link name="base"/>', ""), UrdfError, "cycle", "<robot>"),
     "lower_above_upper": (HINGE_URDF.replace('lower="-1.5" upper="0"', 'lower="1" upper="0"'), UrdfError,
                           "above upper", "joint 'hinge' <limit>"),
-    "nan_origin": (HINGE_URDF.replace('<origin xyz="0.1 0 0.1"/>', '<origin xyz="nan 0 0.1"/>'), UrdfError,
+    "nan_origin": (HINGE_URDF.replace('<origin xyz="0.1 0.1 0"/>', '<origin xyz="nan 0.1 0"/>'), UrdfError,
                    "NaN", "joint 'hinge' <origin xyz>"),
     "unknown_joint_type": (HINGE_URDF.replace('type="revolute"', 'type="planar"'), UrdfError, "not supported",
                            "joint 'hinge'"),

@@ -18,9 +18,9 @@ def test_visuals_are_placed_in_object_frame_at_rest(hinge_dir: Path):
     # body: fixed joint rotates +90 deg about x, scale 0.1: box corner (1,1,1) -> (0.1, -0.1, 0.1)
     body = asset.links["body"].visuals[0].mesh.vertices
     assert np.allclose(body.max(0), [0.1, 0.0, 0.1]) and np.allclose(body.min(0), [0.0, -0.1, 0.0])
-    # lid: joint at (0.1, 0, 0.1) in body frame, visual offset (-0.1, 0, -0.1) cancels it
+    # lid: a slab on top of the body (body-frame y 0.101..0.121 is object-frame z)
     lid = asset.links["lid"].visuals[0].mesh.vertices
-    assert np.allclose(lid.min(0), [0.0, -0.02, 0.0]) and np.allclose(lid.max(0), [0.1, 0.0, 0.1])
+    assert np.allclose(lid.min(0), [0.0, -0.1, 0.101]) and np.allclose(lid.max(0), [0.1, 0.0, 0.121])
 
 
 def test_forward_kinematics_moves_the_child(hinge_dir: Path):

@@ -118,7 +118,10 @@ def _unique(name: str | None, used: set[str]) -> str | None:
 
 
 def part_name(visual_name: str | None) -> str | None:
-    """PartNet-Mobility part name of a ``<visual name>`` written by :func:`build_urdf` (``handle-6.2`` -> ``handle-6``)."""
+    """PartNet-Mobility part name of a ``<visual name>`` written by :func:`build_urdf`.
+
+    ``handle-6.2`` -> ``handle-6``: the suffix only keeps geom names unique.
+    """
     if visual_name is None:
         return None
     stem, dot, suffix = visual_name.rpartition(".")

@@ -59,7 +59,7 @@ def read_obj(path: Path, root: Path) -> SurfaceMesh:
             verts.append(" ".join(parts[:3]))
         elif key == "vt":
             parts = rest.split()
-            uvs.append((parts + ["0", "0"])[:2])
+            uvs.append([*parts, "0", "0"][:2])
         elif key == "vn":
             normals.append(rest)
         elif key == "f":

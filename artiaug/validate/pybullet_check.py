@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import ctypes
 import os
+import sys
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -13,12 +15,15 @@ from artiaug.validate.report import Check
 @contextmanager
 def _quiet_stdout():
     """PyBullet's C code prints to file descriptor 1; keep it off the CLI's output."""
+    libc = ctypes.CDLL(None)
+    sys.stdout.flush()
     saved = os.dup(1)
     with open(os.devnull, "w") as null:
         os.dup2(null.fileno(), 1)
         try:
             yield
         finally:
+            libc.fflush(ctypes.c_void_p.in_dll(libc, "stdout"))
             os.dup2(saved, 1)
             os.close(saved)
 

@@ -1,0 +1,67 @@
+"""Benchmark: convert + validate over the shared PartNet-Mobility sample.
+
+Writes per-object seconds, the median, the peak resident memory and the
+validation outcome of every object to a JSON file (``make bench``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import resource
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from artiaug.io.dataset import find_objects, load_object
+from artiaug.pipeline import convert
+from artiaug.validate import ValidateConfig, validate_asset
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--data", type=Path, required=True, help="PartNet-Mobility dataset/ folder")
+    parser.add_argument("--out", type=Path, required=True, help="JSON file to write")
+    args = parser.parse_args()
+    folders, _ = find_objects(args.data, None)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for folder in folders:
+            t0 = time.perf_counter()
+            out = convert(folder, Path(tmp) / folder.name)
+            t1 = time.perf_counter()
+            report = validate_asset(out, ValidateConfig())
+            t2 = time.perf_counter()
+            worst = report.worst
+            rows.append({
+                "id": folder.name, "category": load_object(folder).category,
+                "convert_s": round(t1 - t0, 4), "validate_s": round(t2 - t1, 4), "total_s": round(t2 - t0, 4),
+                "passed": report.passed, "failed_checks": [c.name for c in report.checks if not c.passed],
+                "worst_new_penetration": round(worst.fraction, 5) if worst else 0.0,
+                "worst_at": f"{worst.body_a}|{worst.body_b} {worst.joint}={worst.value:.3f} ({worst.context})"
+                if worst else "",
+                "rest_contacts": {k: round(v, 5) for k, v in report.rest_contacts.items()},
+            })
+    totals = [r["total_s"] for r in rows]
+    result = {
+        "benchmark": "convert + validate (hull collision, 64 sweep steps, 300 dynamics steps)",
+        "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()},
+        "objects": len(rows),
+        "median_s_per_object": round(statistics.median(totals), 4),
+        "median_convert_s": round(statistics.median(r["convert_s"] for r in rows), 4),
+        "median_validate_s": round(statistics.median(r["validate_s"] for r in rows), 4),
+        "max_s_per_object": round(max(totals), 4),
+        "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+        "validate_passed": sum(r["passed"] for r in rows),
+        "failing": [f"{r['id']} {r['category']}: {r['worst_at']} {r['worst_new_penetration']:.2%}"
+                    for r in rows if not r["passed"]],
+        "per_object": rows,
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,43 @@
+import json
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from artiaug.cli import app
+from tests.conftest import HINGE_URDF, write_hinge
+
+runner = CliRunner()
+
+
+def test_demo_ingest_convert_validate(tmp_path: Path):
+    result = runner.invoke(app, ["demo-data", str(tmp_path / "demo"), "--category", "Scissors", "--count", "2"])
+    assert result.exit_code == 0, result.output
+    result = runner.invoke(app, ["ingest", str(tmp_path / "demo"), "--category", "Scissors",
+                                 "--work", str(tmp_path / "work")])
+    assert result.exit_code == 0, result.output
+    summary = json.loads((tmp_path / "work" / "ingest.json").read_text())
+    assert len(summary["objects"]) == 2 and summary["groups"][0]["signature"] == "(revolute())"
+    result = runner.invoke(app, ["convert", str(tmp_path / "demo" / "scissors_000"), str(tmp_path / "conv")])
+    assert result.exit_code == 0, result.output
+    report = tmp_path / "report.json"
+    result = runner.invoke(app, ["validate", str(tmp_path / "conv"), str(tmp_path / "demo" / "scissors_001"),
+                                 "--report", str(report)])
+    assert result.exit_code == 0, result.output
+    data = json.loads(report.read_text())
+    assert data["passed"] == data["total"] == 2
+    assert {c["name"] for c in data["assets"][0]["checks"]} >= {"load_mujoco", "sweep", "dynamics"}
+
+
+def test_failing_validation_exits_1(tmp_path: Path):
+    (tmp_path / "empty").mkdir()
+    result = runner.invoke(app, ["validate", str(tmp_path / "empty")])
+    assert result.exit_code == 1
+
+
+def test_bad_input_is_one_line_and_exit_2(tmp_path: Path):
+    folder = write_hinge(tmp_path / "obj", HINGE_URDF.replace('lower="-1.5" upper="0"', 'lower="1" upper="0"'))
+    result = runner.invoke(app, ["convert", str(folder), str(tmp_path / "out")])
+    assert result.exit_code == 2
+    assert "error:" in result.output and "Traceback" not in result.output
+    assert "joint 'hinge' <limit>" in " ".join(result.output.split())
+    assert not (tmp_path / "out").exists()

@@ -1,0 +1,53 @@
+"""Validation on tiny objects whose answer is known: a lid that swings into a post, and one that does not."""
+
+from pathlib import Path
+
+import pytest
+
+from artiaug.pipeline import convert, validate
+from artiaug.validate import ValidateConfig, validate_asset
+from tests.conftest import HINGE_URDF, write_hinge
+
+POST = ('<visual name="post-3"><origin xyz="0.01 0.125 0.04"/><geometry>'
+        '<mesh filename="textured_objs/box.obj" scale="0.02 0.08 0.02"/></geometry></visual>')
+
+
+def _object(tmp_path: Path, with_post: bool) -> Path:
+    urdf = HINGE_URDF
+    if with_post:  # a post under the lid's sweep: the lid closes through it
+        urdf = urdf.replace('<link name="body">\n', '<link name="body">\n    ' + POST + "\n")
+    folder = write_hinge(tmp_path / ("post" if with_post else "free"), urdf)
+    return convert(folder, tmp_path / f"{folder.name}-out")
+
+
+def test_free_hinge_passes_every_check(tmp_path: Path):
+    report = validate_asset(_object(tmp_path, with_post=False))
+    assert report.passed, report.summary()
+    assert {c.name for c in report.checks} == {"load_mujoco", "sweep", "dynamics", "load_pybullet"}
+    assert report.diagonal > 0
+
+
+def test_lid_through_post_fails_with_pair_joint_and_depth(tmp_path: Path):
+    report = validate_asset(_object(tmp_path, with_post=True))
+    assert not report.passed
+    sweep = report.check("sweep")
+    assert sweep is not None and not sweep.passed
+    worst = report.failures[0]
+    assert {worst.body_a, worst.body_b} == {"world", "lid"}
+    assert worst.joint == "hinge" and worst.value < -0.3  # the lid opens into the post
+    assert worst.fraction > 0.01
+    assert "world|lid" in sweep.detail or "lid" in sweep.detail
+
+
+def test_tolerance_is_a_fraction_of_the_diagonal(tmp_path: Path):
+    folder = _object(tmp_path, with_post=True)
+    strict = validate_asset(folder, ValidateConfig(tolerance=0.01, pybullet=False))
+    loose = validate_asset(folder, ValidateConfig(tolerance=10.0, pybullet=False))
+    assert not strict.passed and loose.passed
+    assert loose.worst is not None and loose.worst.depth == pytest.approx(strict.worst.depth)
+
+
+def test_folder_without_urdf_is_a_failed_report(tmp_path: Path):
+    (tmp_path / "empty").mkdir()
+    [report] = validate([tmp_path / "empty"])
+    assert not report.passed and "mobility.urdf" in report.summary()
