@@ -29,7 +29,6 @@ from artiaug.validate import ValidateConfig
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Generate simulator-ready articulated objects from a few PartNet-Mobility examples.")
 console = Console(stderr=True)
-log = logging.getLogger("artiaug")
 
 
 @app.callback()
@@ -53,7 +52,8 @@ def _command(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 
 @contextmanager
-def _progress(label: str, total: int) -> Iterator[Callable[[str], None]]:
+def _progress(label: str, total: int | None) -> Iterator[Callable[[str], None]]:
+    """A transient progress bar; the yielded callback marks the start of the next item."""
     with Progress(TextColumn(f"{label} [bold]{{task.fields[item]}}"), BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn(), console=console, transient=True) as bar:
         task = bar.add_task(label, total=total, item="")
@@ -76,11 +76,8 @@ def ingest(
     work: Annotated[Path | None, typer.Option(help="Work folder [default: work/<Category>].")] = None,
 ) -> None:
     """Read a category's objects, group them by kinematic structure and match their links."""
-    from artiaug.io.dataset import find_objects
-
     work = work or pipeline.default_work(category)
-    folders, _ = find_objects(data, category)
-    with _progress("ingest", len(folders)) as step:
+    with _progress("ingest", None) as step:
         summary = pipeline.ingest(data, category, work, progress=step)
     table = Table(title=f"{category}: {len(summary.objects)} objects taken, {len(summary.skipped)} skipped")
     for col in ("object", "links", "joints", "faces", "group"):

@@ -7,15 +7,12 @@ frame given by the caller; nothing here reads or writes files.
 
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass
 
 import numpy as np
 
 from artiaug.asset import Asset, SurfaceMesh
 from artiaug.transforms import apply, invert
-
-log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)

@@ -3,15 +3,12 @@
 from __future__ import annotations
 
 import json
-import logging
 from dataclasses import dataclass
 from pathlib import Path
 
 from artiaug.asset import Asset
 from artiaug.errors import ArtiaugError, DatasetError
 from artiaug.io.urdf import read_urdf
-
-log = logging.getLogger(__name__)
 
 URDF_NAME = "mobility.urdf"
 

@@ -16,7 +16,6 @@ so a failure leaves no half-written output.
 from __future__ import annotations
 
 import json
-import logging
 import os
 import shutil
 import tempfile
@@ -32,8 +31,6 @@ from artiaug.io.obj import write_obj
 from artiaug.io.urdf import parse_xml
 from artiaug.simready import Hull, Inertial, SimReadyAsset
 from artiaug.transforms import to_xyz_rpy
-
-log = logging.getLogger(__name__)
 
 MESH_DIR = "textured_objs"
 IMAGE_DIR = "images"

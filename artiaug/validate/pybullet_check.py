@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import ctypes.util
 import os
 import sys
 from contextlib import contextmanager
@@ -15,7 +16,7 @@ from artiaug.validate.report import Check
 @contextmanager
 def _quiet_stdout():
     """PyBullet's C code prints to file descriptor 1; keep it off the CLI's output."""
-    libc = ctypes.CDLL(None)
+    libc = ctypes.CDLL(ctypes.util.find_library("c"))
     sys.stdout.flush()
     saved = os.dup(1)
     with open(os.devnull, "w") as null:

@@ -3,7 +3,6 @@ dynamics, PyBullet load. Only this module and :mod:`artiaug.validate.pybullet_ch
 
 from __future__ import annotations
 
-import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -11,11 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from artiaug.errors import ValidationError
+from artiaug.io.dataset import URDF_NAME
 from artiaug.validate.report import AssetReport, Check, Penetration, ValidateConfig
-
-log = logging.getLogger(__name__)
-
-URDF_NAME = "mobility.urdf"
 
 
 @dataclass(frozen=True)
@@ -123,7 +119,6 @@ def sweep(model, config: ValidateConfig, report: AssetReport) -> None:
     rest = model.qpos0.copy()
     for j in joints:
         rest[j.qpos] = j.rest
-    mujoco.mj_kinematics(model, data)
     diagonal = report.diagonal
     tol = config.tolerance * diagonal
 
@@ -177,16 +172,20 @@ def dynamics(model, config: ValidateConfig, report: AssetReport) -> None:
     omega = 2 * np.pi * 8 / period  # servo bandwidth well above the sweep frequency
     problems: list[str] = []
     span = max([1.0] + [j.upper - j.lower for j in joints])
+    # effective inertia of each dof at qpos0, so one servo bandwidth suits light and heavy parts
+    inertia = {j.dof: 1.0 / max(float(model.dof_invweight0[j.dof]), 1e-12) for j in joints}
+    reached = {j.name: (j.rest, j.rest) for j in joints}
     for step in range(config.dynamics_steps):
         t = step * model.opt.timestep
         phase = 0.5 - 0.5 * np.cos(2 * np.pi * t / period)  # 0 -> 1 -> 0
         data.qfrc_applied[:] = 0.0
         for j in joints:
             target = phase * 2 * np.pi if j.continuous else j.lower + phase * (j.upper - j.lower)
-            inertia = 1.0 / max(float(model.dof_invweight0[j.dof]), 1e-12)  # effective inertia at qpos0
             err = target - data.qpos[j.qpos]
-            data.qfrc_applied[j.dof] = inertia * (omega**2 * err - 2 * omega * data.qvel[j.dof])
+            data.qfrc_applied[j.dof] = inertia[j.dof] * (omega**2 * err - 2 * omega * data.qvel[j.dof])
         mujoco.mj_step(model, data)
+        for j in joints:
+            reached[j.name] = (min(reached[j.name][0], data.qpos[j.qpos]), max(reached[j.name][1], data.qpos[j.qpos]))
         if not (np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all()):
             problems.append(f"NaN in the state at step {step}")
             break
@@ -197,7 +196,10 @@ def dynamics(model, config: ValidateConfig, report: AssetReport) -> None:
         count = int(data.warning[w].number)
         if count:
             problems.append(f"{w.name} x{count}")
-    detail = "; ".join(problems) if problems else f"{config.dynamics_steps} steps, finite and bounded"
+    spans = {j.name: 2 * np.pi if j.continuous else max(j.upper - j.lower, 1e-12) for j in joints}
+    coverage = ", ".join(f"{name} {(hi - lo) / spans[name]:.0%}" for name, (lo, hi) in reached.items())
+    detail = "; ".join(problems) if problems else (f"{config.dynamics_steps} steps, finite and bounded; "
+                                                   f"range covered: {coverage or 'no movable joints'}")
     report.checks.append(Check("dynamics", not problems, detail))
 
 
