@@ -51,3 +51,16 @@ def test_folder_without_urdf_is_a_failed_report(tmp_path: Path):
     (tmp_path / "empty").mkdir()
     [report] = validate([tmp_path / "empty"])
     assert not report.passed and "mobility.urdf" in report.summary()
+
+
+def test_continuous_joint_sweeps_a_full_turn(tmp_path: Path):
+    urdf = HINGE_URDF.replace('type="revolute"', 'type="continuous"').replace(
+        '<limit lower="-1.5" upper="0" effort="1" velocity="1"/>', "")
+    folder = write_hinge(tmp_path / "cont", urdf)
+    out = convert(folder, tmp_path / "cont-out")
+    assert 'type="continuous"' in (out / "mobility.urdf").read_text()
+    report = validate_asset(out, ValidateConfig(pybullet=True))
+    # a full turn (0 .. 2 pi) also swings the lid down through the body, which [-1.5, 0] never did
+    assert not report.passed
+    assert report.failures[0].joint == "hinge" and report.failures[0].value > 0.1
+    assert report.check("load_pybullet").passed and report.check("dynamics").passed
