@@ -5,7 +5,11 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
+
+from artiaug.asset import Asset
+from artiaug.io.export import part_name
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATASET = Path(os.environ.get("ARTIAUG_SHARED_DATASET", ROOT.parent / "shared" / "partnet_mobility" / "dataset"))
@@ -71,6 +75,27 @@ def write_hinge(folder: Path, urdf: str = HINGE_URDF) -> Path:
     (folder / "meta.json").write_text('{"model_cat": "Box", "anno_id": "1"}')
     (folder / "semantics.txt").write_text("body free base_body\nlid hinge lid\n")
     return folder
+
+
+def assert_same_shape_and_joints(original: Asset, again: Asset) -> None:
+    """``again`` (read back from an export) keeps every visual vertex within 1e-6 of the diagonal,
+    every face, every part name, and every joint of ``original``."""
+    label = original.object_id or original.name
+    diag = original.bbox_diagonal()
+    for name, link in original.links.items():
+        for v0, v1 in zip(link.visuals, again.links[name].visuals, strict=True):
+            n = len(v0.mesh.vertices)
+            error = np.abs(v1.mesh.vertices[:n] - v0.mesh.vertices).max()
+            assert error <= 1e-6 * diag, f"{label} {name}: vertex moved by {error}"
+            assert part_name(v1.name) == v0.name
+            assert np.array_equal(v1.mesh.faces[: len(v0.mesh.faces)], v0.mesh.faces)
+    for j0 in original.joints:
+        j1 = again.joint(j0.name)
+        assert (j1.type, j1.parent, j1.child) == (j0.type, j0.parent, j0.child)
+        assert np.allclose(j1.origin, j0.origin, atol=1e-12), f"{label} {j0.name}"
+        assert (j1.lower, j1.upper) == (j0.lower, j0.upper)
+        if j0.movable:
+            assert np.allclose(j1.axis, j0.axis)
 
 
 @pytest.fixture

@@ -2,14 +2,13 @@
 
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from artiaug.io.dataset import find_objects, load_object
-from artiaug.io.export import part_name
 from artiaug.io.urdf import read_urdf
 from artiaug.pipeline import convert, ingest, validate
 from artiaug.validate import ValidateConfig
+from tests.conftest import assert_same_shape_and_joints
 
 
 @pytest.fixture(scope="module")
@@ -35,20 +34,7 @@ def test_every_shared_object_ingests_by_category(shared_dataset: Path, tmp_path:
 def test_convert_preserves_geometry_and_joints(converted: dict[str, tuple[Path, Path]]):
     assert len(converted) == 61
     for source, out in converted.values():
-        original, again = load_object(source), read_urdf(out / "mobility.urdf")
-        diag = original.bbox_diagonal()
-        for name, link in original.links.items():
-            for v0, v1 in zip(link.visuals, again.links[name].visuals, strict=True):
-                n = len(v0.mesh.vertices)
-                error = np.abs(v1.mesh.vertices[:n] - v0.mesh.vertices).max()
-                assert error <= 1e-6 * diag, f"{source.name} {name}: vertex moved by {error}"
-                assert part_name(v1.name) == v0.name
-                assert np.array_equal(v1.mesh.faces[: len(v0.mesh.faces)], v0.mesh.faces)
-        for j0 in original.joints:
-            j1 = again.joint(j0.name)
-            assert (j1.type, j1.parent, j1.child) == (j0.type, j0.parent, j0.child)
-            assert np.allclose(j1.origin, j0.origin, atol=1e-12), f"{source.name} {j0.name}"
-            assert (j1.lower, j1.upper) == (j0.lower, j0.upper)
+        assert_same_shape_and_joints(load_object(source), read_urdf(out / "mobility.urdf"))
 
 
 def test_converted_textures_are_copied_and_referenced(converted: dict[str, tuple[Path, Path]]):

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from artiaug.io.dataset import load_object
-from artiaug.io.export import part_name
 from artiaug.io.urdf import read_urdf
 from artiaug.pipeline import convert
 from artiaug.transforms import apply
+from tests.conftest import assert_same_shape_and_joints
 
 
 def test_visuals_are_placed_in_object_frame_at_rest(hinge_dir: Path):
@@ -37,20 +37,7 @@ def test_forward_kinematics_moves_the_child(hinge_dir: Path):
 def test_convert_round_trip_preserves_geometry_and_joints(hinge_dir: Path, tmp_path: Path):
     source = load_object(hinge_dir)
     out = convert(hinge_dir, tmp_path / "out")
-    again = read_urdf(out / "mobility.urdf")
-    diag = source.bbox_diagonal()
-    for name, link in source.links.items():
-        for v0, v1 in zip(link.visuals, again.links[name].visuals, strict=True):
-            n = len(v0.mesh.vertices)
-            assert np.abs(v1.mesh.vertices[:n] - v0.mesh.vertices).max() <= 1e-6 * diag
-            assert part_name(v1.name) == v0.name
-    for j0 in source.joints:
-        j1 = again.joint(j0.name)
-        assert (j1.type, j1.parent, j1.child) == (j0.type, j0.parent, j0.child)
-        assert np.allclose(j1.origin, j0.origin, atol=1e-12)
-        assert j1.lower == pytest.approx(j0.lower) and j1.upper == pytest.approx(j0.upper)
-        if j0.movable:
-            assert np.allclose(j1.axis, j0.axis)
+    assert_same_shape_and_joints(source, read_urdf(out / "mobility.urdf"))
     # textures travel with the asset and stay referenced
     mtl = (out / "textured_objs" / "body-visual-0.mtl").read_text()
     assert "map_Kd ../images/tex.png" in mtl and (out / "images" / "tex.png").is_file()

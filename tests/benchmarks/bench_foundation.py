@@ -15,7 +15,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from artiaug.io.dataset import find_objects, load_object
+from artiaug.io.dataset import find_objects, read_meta
 from artiaug.pipeline import convert
 from artiaug.validate import ValidateConfig, validate_asset
 
@@ -36,7 +36,7 @@ def main() -> None:
             t2 = time.perf_counter()
             worst = report.worst
             rows.append({
-                "id": folder.name, "category": load_object(folder).category,
+                "id": folder.name, "category": read_meta(folder).get("model_cat", ""),
                 "convert_s": round(t1 - t0, 4), "validate_s": round(t2 - t1, 4), "total_s": round(t2 - t0, 4),
                 "passed": report.passed, "failed_checks": [c.name for c in report.checks if not c.passed],
                 "worst_new_penetration": round(worst.fraction, 5) if worst else 0.0,
