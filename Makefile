@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 CATEGORY ?= Scissors
 SHARED ?= ../shared/partnet_mobility/dataset
 
-.PHONY: venv test test-all lint bench demo clean
+.PHONY: venv test test-all lint bench demo pretrain clean
 
 $(BIN)/artiaug: pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -27,10 +27,15 @@ lint: venv
 
 bench: venv
 	$(BIN)/python tests/benchmarks/bench_foundation.py --data $(SHARED) --out tests/benchmarks/results/foundation.json
+	$(BIN)/python tests/benchmarks/bench_decompose.py --data $(SHARED) --out tests/benchmarks/results/decompose.json
+	$(BIN)/python tests/benchmarks/bench_deform.py --data $(SHARED) --out tests/benchmarks/results/deform.json
 
 demo: venv
 	$(BIN)/artiaug demo-data work/demo/$(CATEGORY) --category $(CATEGORY) --force
 	$(BIN)/artiaug validate work/demo/$(CATEGORY)/* --report work/demo/$(CATEGORY)-validate.json
+
+pretrain: venv
+	$(BIN)/artiaug pretrain --out artiaug/deform/weights/pretrained.pt --data $(SHARED) --pairs 300 --per-category 60 --epochs 12 --seed 0
 
 clean:
 	rm -rf work out .pytest_cache

@@ -94,6 +94,59 @@ def ingest(
     console.print(f"wrote {work / pipeline.INGEST_FILE}")
 
 
+def _work(work: Path | None, category: str | None) -> Path:
+    """The work folder: ``--work``, else ``work/<--category>``, else the only one under ``work/``."""
+    if work:
+        return work
+    if category:
+        return pipeline.default_work(category)
+    found = sorted(p.parent for p in Path("work").glob(f"*/{pipeline.INGEST_FILE}"))
+    if len(found) != 1:
+        raise ArtiaugError(f"{len(found)} ingested work folders under work/", element="--work",
+                           fix="pass --work or --category")
+    return found[0]
+
+
+@app.command()
+@_command
+def decompose(
+    work: Annotated[Path | None, typer.Option(help="Work folder [default: work/<Category>].")] = None,
+    category: Annotated[str | None, typer.Option(help="Category, to find work/<Category>.")] = None,
+    threshold: Annotated[float, typer.Option(help="CoACD concavity threshold; lower is finer.")] = 0.05,
+    max_pieces: Annotated[int, typer.Option(min=1, help="Most convex pieces per link.")] = 16,
+    jobs: Annotated[int | None, typer.Option(min=1, help="Worker processes [default: one per CPU].")] = None,
+    seed: Annotated[int, typer.Option(help="Random seed (CoACD and surface samples).")] = 0,
+) -> None:
+    """Split every link into convex pieces and carry each object's pieces onto the others of its group."""
+    from artiaug.decompose.convex import DecomposeConfig
+
+    work = _work(work, category)
+    config = DecomposeConfig(threshold=threshold, max_pieces=max_pieces, seed=seed)
+    links = sum(len(rec["links"]) for rec in pipeline.read_ingest(work)["objects"])
+    with _progress("decompose", links) as step:
+        summary = pipeline.decompose(work, config, jobs=jobs, progress=step)
+    table = Table(title=f"{summary.category}: {sum(len(lp.pieces) for lp in summary.links)} pieces in "
+                        f"{len(summary.links)} links")
+    for col in ("object", "pieces per link", "faces", "seconds", "cached"):
+        table.add_column(col)
+    for object_id in dict.fromkeys(lp.object_id for lp in summary.links):
+        mine = [lp for lp in summary.links if lp.object_id == object_id]
+        table.add_row(object_id, ", ".join(f"{lp.link} {len(lp.pieces)}" for lp in mine),
+                      str(sum(lp.faces for lp in mine)), f"{sum(lp.seconds for lp in mine):.1f}",
+                      f"{sum(lp.cached for lp in mine)}/{len(mine)}")
+    console.print(table)
+    flagged = [t for t in summary.transfers if t.flagged]
+    for t in flagged:
+        console.print(f"[yellow]flagged[/] {t.reference} -> {t.other}: pieces {t.flagged} have "
+                      f"{'empty' if t.empty else 'tiny'} counterparts (topped up to {config.min_points} points)",
+                      highlight=False)
+    agreement = summary.agreement()
+    console.print(f"{len(summary.transfers)} transfers, {len(flagged)} with flagged pieces; part names agree "
+                  f"for {'-' if agreement is None else f'{agreement:.1%}'} of pieces; "
+                  f"pieces {summary.seconds_pieces:.1f} s, transfer {summary.seconds_transfer:.1f} s")
+    console.print(f"wrote {work / pipeline.DECOMPOSE_FILE}")
+
+
 @app.command()
 @_command
 def convert(
@@ -101,11 +154,18 @@ def convert(
     out_dir: Annotated[Path, typer.Argument(help="Folder to write (must not exist unless --force).")],
     force: Annotated[bool, typer.Option(help="Replace an existing output folder.")] = False,
     density: Annotated[float, typer.Option(help="Density for link masses, kg/m^3.")] = 500.0,
+    collision: Annotated[str, typer.Option(help="pieces (convex pieces per link) or hull (one per visual).")]
+    = "pieces",
+    threshold: Annotated[float, typer.Option(help="CoACD concavity threshold for --collision pieces.")] = 0.05,
+    max_pieces: Annotated[int, typer.Option(min=1, help="Most convex pieces per link.")] = 16,
 ) -> None:
     """Write one object back, shape unchanged, as a sim-ready URDF + OBJ folder."""
+    from artiaug.decompose.convex import DecomposeConfig
     from artiaug.simready import SimReadyConfig
 
-    out = pipeline.convert(object_dir, out_dir, config=SimReadyConfig(density=density), force=force)
+    out = pipeline.convert(object_dir, out_dir, config=SimReadyConfig(density=density), force=force,
+                           collision=collision,
+                           decompose_config=DecomposeConfig(threshold=threshold, max_pieces=max_pieces))
     console.print(f"wrote {out}")
 
 
@@ -117,9 +177,11 @@ def validate(
     steps: Annotated[int, typer.Option(help="Joint values per sweep.")] = 64,
     tolerance: Annotated[float, typer.Option(help="Allowed new penetration, fraction of bbox diagonal.")] = 0.01,
     pybullet: Annotated[bool, typer.Option(help="Also load each asset in PyBullet.")] = True,
+    contacts: Annotated[str, typer.Option(help="geoms (every pair of collision meshes) or bodies (deepest "
+                                               "contact per body pair).")] = "geoms",
 ) -> None:
     """Load in MuJoCo and PyBullet, sweep every joint, check penetration and dynamics."""
-    config = ValidateConfig(steps=steps, tolerance=tolerance, pybullet=pybullet)
+    config = ValidateConfig(steps=steps, tolerance=tolerance, pybullet=pybullet, contacts=contacts)
     with _progress("validate", len(asset_dirs)) as step:
         reports = pipeline.validate(asset_dirs, config, progress=step)
     table = Table(title=f"{sum(r.passed for r in reports)}/{len(reports)} assets pass")
@@ -137,6 +199,74 @@ def validate(
         console.print(f"wrote {report}")
     if not all(r.passed for r in reports):
         raise typer.Exit(1)
+
+
+def _epoch_progress(label: str) -> Any:
+    return Progress(TextColumn(f"{label} epoch"), BarColumn(), MofNCompleteColumn(),
+                    TextColumn("chamfer {task.fields[loss]}"), TimeElapsedColumn(), console=console, transient=True)
+
+
+@app.command()
+@_command
+def pretrain(
+    out: Annotated[Path, typer.Option(help="Checkpoint to write (a .json record goes beside it).")],
+    data: Annotated[Path | None, typer.Option(help="PartNet-Mobility dataset/ folder for real pieces.")] = None,
+    categories: Annotated[str, typer.Option(help="Comma-separated categories of --data to take pieces from.")]
+    = "StorageFurniture,Refrigerator,Faucet,Microwave,TrashCan,Oven",
+    pairs: Annotated[int, typer.Option(min=1, help="Procedural corpus pairs.")] = 400,
+    per_category: Annotated[int, typer.Option(min=1, help="Most piece pairs per dataset category.")] = 100,
+    epochs: Annotated[int, typer.Option(min=1)] = 20,
+    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    device: Annotated[str, typer.Option(help="auto (a GPU when present), cpu or cuda.")] = "auto",
+) -> None:
+    """Train the basis network from scratch on the transfer corpus."""
+    from artiaug.deform.train import TrainConfig
+    from artiaug.learning import pretrain as run
+
+    with _epoch_progress("pretrain") as bar:
+        task = bar.add_task("pretrain", total=epochs, loss="-")
+        record = run(out, pairs=pairs, data=data, categories=[c for c in categories.split(",") if c] if data else None,
+                     per_category=per_category, config=TrainConfig(epochs=epochs, seed=seed), device=device,
+                     progress=lambda e, loss: bar.update(task, completed=e + 1, loss=f"{loss:.3g}"))
+    _training_table("pretrain", record)
+    console.print(f"wrote {out}")
+
+
+@app.command()
+@_command
+def train(
+    work: Annotated[Path | None, typer.Option(help="Work folder [default: work/<Category>].")] = None,
+    category: Annotated[str | None, typer.Option(help="Category, to find work/<Category>.")] = None,
+    weights: Annotated[Path | None, typer.Option(help="Starting weights [default: the shipped ones].")] = None,
+    epochs: Annotated[int, typer.Option(min=1)] = 8,
+    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    device: Annotated[str, typer.Option(help="auto (a GPU when present), cpu or cuda.")] = "auto",
+) -> None:
+    """Fine-tune the basis network on the decomposed pieces of a work folder."""
+    from dataclasses import replace
+
+    from artiaug.learning import FINE_TUNE, MODEL_FILE, fine_tune
+
+    work = _work(work, category)
+    with _epoch_progress("train") as bar:
+        task = bar.add_task("train", total=epochs, loss="-")
+        record = fine_tune(work, weights=weights, config=replace(FINE_TUNE, epochs=epochs, seed=seed),
+                           device=device, progress=lambda e, loss: bar.update(task, completed=e + 1,
+                                                                              loss=f"{loss:.3g}"))
+    _training_table("train", record)
+    console.print(f"wrote {work / MODEL_FILE}")
+
+
+def _training_table(label: str, record: dict) -> None:
+    table = Table(title=f"{label}: {record['seconds']:.0f} s")
+    for col in ("pairs", "epochs", "first epoch chamfer", "last epoch chamfer", "fit before", "fit after"):
+        table.add_column(col)
+    losses = record["epoch_chamfer"]
+    pairs = record.get("pairs") or sum(record.get("corpus", {}).values())
+    table.add_row(str(pairs), str(len(losses)), f"{losses[0]:.4g}", f"{losses[-1]:.4g}",
+                  f"{record['fit_before']:.4g}" if "fit_before" in record else "-",
+                  f"{record['fit_after']:.4g}" if "fit_after" in record else "-")
+    console.print(table)
 
 
 @app.command("demo-data")

@@ -1,4 +1,4 @@
-"""The work folder and the stages behind the CLI: ingest, convert, validate, demo data.
+"""The work folder and the stages behind the CLI: ingest, decompose, convert, validate, demo data.
 
 Each stage reads the previous stage's artefacts from the work folder
 (``work/<Category>`` by default) and writes its own; the CLI only parses
@@ -8,22 +8,40 @@ options and prints what these functions return.
 from __future__ import annotations
 
 import logging
+import os
+import time
+import zlib
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from artiaug.asset import Asset
+from artiaug.decompose.convex import DecomposeConfig, cache_key, decompose_mesh, link_mesh, sample_surface
+from artiaug.decompose.correspond import Box, best_mirror, majority, own_piece, part_label, refine_affine, transfer
 from artiaug.errors import ArtiaugError, DatasetError
-from artiaug.ingest import Group, build_groups
+from artiaug.ingest import Group, build_groups, parts
 from artiaug.io.dataset import Skip, find_objects, load_object
 from artiaug.io.export import write_asset
-from artiaug.io.workfolder import write_json
-from artiaug.simready import SimReadyConfig, make_sim_ready
+from artiaug.io.pieces import (
+    ObjectPieces,
+    PairCorrespondence,
+    read_cached,
+    write_cached,
+    write_correspondence,
+    write_object_pieces,
+)
+from artiaug.io.workfolder import read_json, write_json
+from artiaug.simready import Hull, SimReadyConfig, make_sim_ready
+from artiaug.transforms import apply, invert
 from artiaug.validate import AssetReport, Check, ValidateConfig, validate_asset
 
 log = logging.getLogger(__name__)
 
 INGEST_FILE = "ingest.json"
+DECOMPOSE_FILE = "decompose.json"
+COLLISION_MODES = ("pieces", "hull")
 
 Progress = Callable[[str], None]
 
@@ -100,12 +118,295 @@ def ingest(data: Path, category: str, work: Path, progress: Progress | None = No
     return summary
 
 
-def convert(object_dir: Path, out: Path, *, config: SimReadyConfig | None = None, force: bool = False) -> Path:
-    """Ingest one object folder and write it back, shape unchanged, as a sim-ready folder."""
+@dataclass
+class LinkPieces:
+    """The convex pieces of one link (object frame at rest), their cache key, and how they were obtained."""
+
+    object_id: str
+    link: str
+    faces: int
+    pieces: list[Hull]
+    seconds: float
+    cached: bool
+    key: str
+
+
+def _run_coacd(vertices: np.ndarray, faces: np.ndarray, config: DecomposeConfig,
+               diagonal: float) -> tuple[list[Hull], float]:
+    start = time.perf_counter()
+    pieces = decompose_mesh(vertices, faces, config, diagonal)
+    return pieces, time.perf_counter() - start
+
+
+def link_pieces(assets: list[Asset], config: DecomposeConfig, jobs: int | None = None,
+                progress: Progress | None = None) -> list[LinkPieces]:
+    """Convex pieces of every link with geometry, from the cache where it has them.
+
+    Cache misses run CoACD in ``jobs`` worker processes (default: one per CPU),
+    largest meshes first; each result is cached as soon as it arrives.
+    """
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from multiprocessing import get_context
+
+    done: list[LinkPieces] = []
+    todo: list[tuple[Asset, str, np.ndarray, np.ndarray, float, str]] = []
+    for asset in assets:
+        diagonal = asset.bbox_diagonal()
+        for name in asset.links:
+            mesh = link_mesh(asset, name)
+            if not len(mesh.faces):
+                continue
+            key = cache_key(mesh.vertices, mesh.faces, config, diagonal)
+            cached = read_cached(key)
+            if cached is not None:
+                done.append(LinkPieces(asset.object_id, name, len(mesh.faces), cached, 0.0, True, key))
+                if progress:
+                    progress(f"{asset.object_id}/{name}")
+            else:
+                todo.append((asset, name, mesh.vertices, mesh.faces, diagonal, key))
+    todo.sort(key=lambda t: -len(t[3]))
+    jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
+
+    def finish(item: tuple, pieces: list[Hull], seconds: float) -> None:
+        asset, name, _, faces, _, key = item
+        write_cached(key, pieces)
+        done.append(LinkPieces(asset.object_id, name, len(faces), pieces, seconds, False, key))
+        if progress:
+            progress(f"{asset.object_id}/{name}")
+
+    if jobs == 1:
+        for item in todo:
+            finish(item, *_run_coacd(item[2], item[3], config, item[4]))
+    elif todo:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
+            futures = {pool.submit(_run_coacd, item[2], item[3], config, item[4]): item for item in todo}
+            for future in as_completed(futures):
+                finish(futures[future], *future.result())
+    order = {(a.object_id, name): (i, k) for i, a in enumerate(assets) for k, name in enumerate(a.links)}
+    return sorted(done, key=lambda lp: order[(lp.object_id, lp.link)])
+
+
+def _link_frames(asset: Asset, pieces: dict[str, list[Hull]]) -> dict[str, list[Hull]]:
+    """Pieces moved from the object frame at rest into each link's own frame."""
+    frames = asset.link_transforms()
+    return {name: [Hull(apply(invert(frames[name]), h.vertices), h.faces) for h in pieces.get(name, [])]
+            for name in asset.links}
+
+
+def convert(object_dir: Path, out: Path, *, config: SimReadyConfig | None = None, force: bool = False,
+            collision: str = "pieces", decompose_config: DecomposeConfig | None = None,
+            jobs: int | None = None) -> Path:
+    """Ingest one object folder and write it back, shape unchanged, as a sim-ready folder.
+
+    ``collision`` is ``pieces`` (convex pieces of each link, from the cache or
+    CoACD) or ``hull`` (one convex hull per visual mesh).
+    """
+    if collision not in COLLISION_MODES:
+        raise ArtiaugError(f"unknown collision mode '{collision}'", element="--collision",
+                           fix=f"use one of {', '.join(COLLISION_MODES)}")
     asset = load_object(object_dir)
-    sim = make_sim_ready(asset, config or SimReadyConfig())
-    provenance = {"stage": "convert", "source": str(Path(object_dir).resolve()), "collision": "hull"}
+    provenance: dict = {"stage": "convert", "source": str(Path(object_dir).resolve()), "collision": collision}
+    collisions = None
+    if collision == "pieces":
+        decompose_config = decompose_config or DecomposeConfig()
+        found = link_pieces([asset], decompose_config, jobs)
+        collisions = _link_frames(asset, {lp.link: lp.pieces for lp in found})
+        provenance["decompose"] = asdict(decompose_config)
+    sim = make_sim_ready(asset, config or SimReadyConfig(), collisions=collisions)
     return write_asset(sim, out, force=force, provenance=provenance)
+
+
+@dataclass
+class TransferRecord:
+    """One ordered pair of a group: the reference's pieces carried onto ``other``.
+
+    ``flagged`` are the pieces whose counterpart was empty or tiny before the top-up;
+    ``labels_agree``/``labels_compared`` count pieces whose majority part name
+    matches their counterpart's.
+    """
+
+    reference: str
+    other: str
+    pieces: int
+    flagged: list[int]
+    empty: list[int]
+    labels_agree: int
+    labels_compared: int
+
+
+@dataclass
+class DecomposeSummary:
+    """What ``decompose`` made; written as ``decompose.json``."""
+
+    category: str
+    config: DecomposeConfig
+    links: list[LinkPieces]
+    transfers: list[TransferRecord]
+    seconds_pieces: float
+    seconds_transfer: float
+
+    def agreement(self) -> float | None:
+        """Share of compared pieces whose majority part name matches their counterpart's."""
+        compared = sum(t.labels_compared for t in self.transfers)
+        return sum(t.labels_agree for t in self.transfers) / compared if compared else None
+
+
+def _object_pieces(asset: Asset, found: list[LinkPieces], config: DecomposeConfig) -> ObjectPieces:
+    """The decompose artefact of one object: its pieces and seeded surface samples per link."""
+    links = [name for name in asset.links if asset.links[name].visuals]
+    by_link = {lp.link: lp.pieces for lp in found if lp.object_id == asset.object_id}
+    pieces, piece_link, samples, sample_link, labels = [], [], [], [], []
+    for i, name in enumerate(links):
+        mesh = link_mesh(asset, name)
+        for hull in by_link.get(name, []):
+            pieces.append(hull)
+            piece_link.append(i)
+        if not len(mesh.faces):
+            continue
+        rng = np.random.default_rng([config.seed, zlib.crc32(f"{asset.object_id}/{name}".encode())])
+        points, face = sample_surface(mesh.vertices, mesh.faces, config.samples, rng)
+        names = np.array([part_label(n) or "" for n in mesh.visual_names], dtype=str)
+        samples.append(points)
+        sample_link.append(np.full(len(points), i, dtype=np.int64))
+        labels.append(names[mesh.face_visual[face]])
+    return ObjectPieces(asset.object_id, links, pieces, np.array(piece_link, dtype=np.int64),
+                        np.concatenate(samples) if samples else np.zeros((0, 3)),
+                        np.concatenate(sample_link) if sample_link else np.zeros(0, dtype=np.int64),
+                        np.concatenate(labels) if labels else np.zeros(0, dtype=str))
+
+
+def _part_links(asset: Asset, tops: list[str]) -> list[list[str]]:
+    """For each matched part (given by its top link), the links welded into it."""
+    by_top = {p.top: p.links for p in parts(asset)}
+    return [by_top[t] for t in tops]
+
+
+def _transfers(group: Group, assets: dict[str, Asset], items: dict[str, ObjectPieces],
+               config: DecomposeConfig, work: Path) -> list[TransferRecord]:
+    """Every member in turn as reference, its pieces carried onto every other member, part by part."""
+    links = {m: _part_links(assets[m], group.matches[m]) for m in group.members}
+    records = []
+    for ref in group.members:
+        r = items[ref]
+        for other in group.members:
+            if other == ref:
+                continue
+            o = items[other]
+            piece_ids, indices, primary, transforms, agree, compared = [], [], [], [], 0, 0
+            for ref_links, other_links in zip(links[ref], links[other], strict=True):
+                ids = np.flatnonzero(np.isin(r.piece_link, [r.links.index(n) for n in ref_links if n in r.links]))
+                own = np.flatnonzero(np.isin(r.sample_link, [r.links.index(n) for n in ref_links if n in r.links]))
+                theirs = np.flatnonzero(np.isin(o.sample_link,
+                                                [o.links.index(n) for n in other_links if n in o.links]))
+                if not len(ids) or not len(own) or not len(theirs):
+                    continue
+                hulls = [r.pieces[i] for i in ids]
+                ref_points = Box.around(r.samples[own]).normalise(r.samples[own])
+                other_box = Box.around(o.samples[theirs])
+                other_points = other_box.normalise(o.samples[theirs])
+                mirror = best_mirror(ref_points, other_points)
+                other_points = refine_affine(ref_points, other_points * mirror)
+                reflect = np.eye(4)  # the mirror about the other part's box centre
+                reflect[:3, :3] = np.diag(mirror)
+                reflect[:3, 3] = other_box.centre - mirror * other_box.centre
+                labels = own_piece(r.samples[own], hulls)
+                there = transfer(ref_points, labels, len(hulls), other_points, config.min_points)
+                for m in range(len(hulls)):
+                    mine = majority(r.sample_labels[own], np.flatnonzero(labels == m))
+                    counterpart = majority(o.sample_labels[theirs], there.indices[m])
+                    if mine and counterpart:
+                        compared += 1
+                        agree += mine == counterpart
+                piece_ids.extend(ids.tolist())
+                indices.extend(theirs[i] for i in there.indices)
+                primary.extend(there.primary.tolist())
+                transforms.extend([reflect] * len(ids))
+            primary_arr = np.array(primary, dtype=np.int64)
+            write_correspondence(work, PairCorrespondence(
+                ref, other, np.array(piece_ids, dtype=np.int64), indices, primary_arr,
+                np.array(transforms, dtype=np.float64).reshape(-1, 4, 4)))
+            records.append(TransferRecord(
+                ref, other, len(piece_ids), flagged=[int(m) for m in np.flatnonzero(primary_arr < config.min_points)],
+                empty=[int(m) for m in np.flatnonzero(primary_arr == 0)], labels_agree=int(agree),
+                labels_compared=int(compared)))
+    return records
+
+
+def read_ingest(work: Path) -> dict:
+    """The ``ingest.json`` of a work folder; its absence names the command that writes it."""
+    path = Path(work) / INGEST_FILE
+    if not path.is_file():
+        raise ArtiaugError("no ingested objects here", path=path,
+                           fix="run 'artiaug ingest DATA --category C --work W' first")
+    return read_json(path)
+
+
+def _fingerprint(config: DecomposeConfig, found: list[LinkPieces], groups: list[dict]) -> str:
+    """Digest of everything the artefacts of ``decompose`` depend on: settings, piece keys, groups."""
+    import hashlib
+    import json
+
+    payload = json.dumps({"config": asdict(config), "links": [[lp.object_id, lp.link, lp.key] for lp in found],
+                          "groups": groups}, sort_keys=True)
+    return hashlib.sha256(payload.encode()).hexdigest()
+
+
+def _up_to_date(work: Path, fingerprint: str, found: list[LinkPieces]) -> list[TransferRecord] | None:
+    """The transfers of the last run if its artefacts match ``fingerprint`` and are all there."""
+    from artiaug.io.pieces import CORRESPONDENCE_DIR, PIECES_DIR
+
+    path = work / DECOMPOSE_FILE
+    if not path.is_file():
+        return None
+    try:
+        previous = read_json(path)
+    except ArtiaugError:
+        return None
+    if previous.get("fingerprint") != fingerprint:
+        return None
+    transfers = [TransferRecord(**t) for t in previous["transfers"]]
+    files = [work / PIECES_DIR / f"{o}.npz" for o in {lp.object_id for lp in found}]
+    files += [work / CORRESPONDENCE_DIR / t.reference / f"{t.other}.npz" for t in transfers]
+    return transfers if all(f.is_file() for f in files) else None
+
+
+def decompose(work: Path, config: DecomposeConfig | None = None, jobs: int | None = None,
+              progress: Progress | None = None) -> DecomposeSummary:
+    """Convex pieces for every link of every ingested object, and their correspondence within each group.
+
+    Reads ``ingest.json``; writes ``pieces/``, ``correspondence/`` and
+    ``decompose.json``. Pieces come from the cache where it has them, and a
+    work folder whose artefacts already match the objects and settings is left
+    as it is.
+    """
+    config = config or DecomposeConfig()
+    work = Path(work)
+    ingested = read_ingest(work)
+    assets = {rec["object_id"]: load_object(Path(rec["folder"])) for rec in ingested["objects"]}
+    start = time.perf_counter()
+    found = link_pieces(list(assets.values()), config, jobs, progress)
+    seconds_pieces = time.perf_counter() - start
+    fingerprint = _fingerprint(config, found, ingested["groups"])
+    start = time.perf_counter()
+    transfers = _up_to_date(work, fingerprint, found)
+    if transfers is None:
+        items = {}
+        for object_id, asset in assets.items():
+            items[object_id] = _object_pieces(asset, found, config)
+            write_object_pieces(work, items[object_id])
+        transfers = []
+        for g in ingested["groups"]:
+            transfers.extend(_transfers(Group(**g), assets, items, config, work))
+    summary = DecomposeSummary(ingested["category"], config, found, transfers, seconds_pieces,
+                               time.perf_counter() - start)
+    write_json(work / DECOMPOSE_FILE, {
+        "category": summary.category, "config": config, "fingerprint": fingerprint,
+        "seconds_pieces": seconds_pieces, "seconds_transfer": summary.seconds_transfer,
+        "label_agreement": summary.agreement(),
+        "links": [{"object_id": lp.object_id, "link": lp.link, "faces": lp.faces, "pieces": len(lp.pieces),
+                   "seconds": lp.seconds, "cached": lp.cached} for lp in found],
+        "transfers": transfers})
+    return summary
 
 
 def validate(folders: Iterable[Path], config: ValidateConfig | None = None,

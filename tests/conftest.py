@@ -109,3 +109,11 @@ def shared_dataset() -> Path:
         pytest.skip(f"shared PartNet-Mobility sample not found at {SHARED_DATASET} "
                     "(set ARTIAUG_SHARED_DATASET to its dataset/ folder)")
     return SHARED_DATASET
+
+
+@pytest.fixture(scope="session", autouse=True)
+def piece_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Every test session decomposes into its own empty cache, never the user's."""
+    path = tmp_path_factory.mktemp("piece-cache")
+    os.environ["ARTIAUG_CACHE"] = str(path)
+    return path

@@ -17,8 +17,22 @@ def test_demo_ingest_convert_validate(tmp_path: Path):
     assert result.exit_code == 0, result.output
     summary = json.loads((tmp_path / "work" / "ingest.json").read_text())
     assert len(summary["objects"]) == 2 and summary["groups"][0]["signature"] == "(revolute())"
+    result = runner.invoke(app, ["decompose", "--work", str(tmp_path / "work"), "--jobs", "1"])
+    assert result.exit_code == 0, result.output
+    pieces = json.loads((tmp_path / "work" / "decompose.json").read_text())
+    assert len(pieces["links"]) == 4 and all(link["pieces"] >= 1 for link in pieces["links"])
+    assert len(pieces["transfers"]) == 2 and "part names agree" in result.output
+    again = runner.invoke(app, ["decompose", "--work", str(tmp_path / "work")])
+    assert again.exit_code == 0 and "2/2" in again.output, again.output  # every link from the cache
+    result = runner.invoke(app, ["train", "--work", str(tmp_path / "work"), "--epochs", "1", "--device", "cpu"])
+    assert result.exit_code == 0, result.output
+    record = json.loads((tmp_path / "work" / "train.json").read_text())
+    assert record["pairs"] == sum(t["pieces"] for t in pieces["transfers"]) and len(record["epoch_chamfer"]) == 1
+    assert (tmp_path / "work" / "bases.pt").is_file()
     result = runner.invoke(app, ["convert", str(tmp_path / "demo" / "scissors_000"), str(tmp_path / "conv")])
     assert result.exit_code == 0, result.output
+    meta = json.loads((tmp_path / "conv" / "meta.json").read_text())
+    assert meta["artiaug"]["collision"] == "pieces"
     report = tmp_path / "report.json"
     result = runner.invoke(app, ["validate", str(tmp_path / "conv"), str(tmp_path / "demo" / "scissors_001"),
                                  "--report", str(report)])
@@ -26,6 +40,11 @@ def test_demo_ingest_convert_validate(tmp_path: Path):
     data = json.loads(report.read_text())
     assert data["passed"] == data["total"] == 2
     assert {c["name"] for c in data["assets"][0]["checks"]} >= {"load_mujoco", "sweep", "dynamics"}
+
+
+def test_decompose_without_ingest_names_the_stage(tmp_path: Path):
+    result = runner.invoke(app, ["decompose", "--work", str(tmp_path / "nothing")])
+    assert result.exit_code == 2 and "artiaug ingest" in " ".join(result.output.split())
 
 
 def test_failing_validation_exits_1(tmp_path: Path):

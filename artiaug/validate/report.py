@@ -14,12 +14,24 @@ class ValidateConfig:
         tolerance: new penetration allowed, as a fraction of the object's bounding-box diagonal.
         dynamics_steps: ``mj_step`` calls of the driven dynamics check.
         pybullet: also load the asset in PyBullet (DIRECT mode).
+        contacts: ``geoms`` measures every pair of collision meshes against its own
+            rest state (pieces that were not touching at rest count from zero);
+            ``bodies`` only the deepest contact of each body pair, a looser check
+            under which a new contact shallower than an old one goes unseen.
     """
 
     steps: int = 64
     tolerance: float = 0.01
     dynamics_steps: int = 300
     pybullet: bool = True
+    contacts: str = "geoms"
+
+    def __post_init__(self) -> None:
+        if self.contacts not in ("geoms", "bodies"):
+            from artiaug.errors import ValidationError
+
+            raise ValidationError(f"unknown contact measure '{self.contacts}'", element="--contacts",
+                                  fix="use geoms or bodies")
 
 
 @dataclass

@@ -80,7 +80,12 @@ def _diagonal(model, data) -> float:
 
 
 def _pair_depths(model, data, qpos: np.ndarray) -> dict[tuple[int, int], float]:
-    """Set ``qpos``, run kinematics and collision -> {(body a, body b): deepest penetration, metres}."""
+    """Set ``qpos``, run kinematics and collision -> {(geom a, geom b): deepest penetration, metres}.
+
+    Pairs are geoms, not bodies, so that a part made of convex pieces is
+    measured piece by piece (see :class:`_Baseline`). Pairs within one body are
+    left out.
+    """
     import mujoco
 
     data.qpos[:] = qpos
@@ -89,12 +94,61 @@ def _pair_depths(model, data, qpos: np.ndarray) -> dict[tuple[int, int], float]:
     depths: dict[tuple[int, int], float] = {}
     for c in data.contact[: data.ncon]:
         depth = -float(c.dist)
-        if depth <= 0:
+        if depth <= 0 or model.geom_bodyid[c.geom1] == model.geom_bodyid[c.geom2]:
             continue
-        a, b = sorted((int(model.geom_bodyid[c.geom1]), int(model.geom_bodyid[c.geom2])))
-        if a != b and depth > depths.get((a, b), 0.0):
-            depths[(a, b)] = depth
+        pair = (min(int(c.geom1), int(c.geom2)), max(int(c.geom1), int(c.geom2)))
+        if depth > depths.get(pair, 0.0):
+            depths[pair] = depth
     return depths
+
+
+def _body_depths(model, data, qpos: np.ndarray) -> dict[tuple[int, int], float]:
+    """Like :func:`_pair_depths`, but only the deepest contact of each body pair (keyed by the
+    pair of the two bodies' first geoms)."""
+    out: dict[tuple[int, int], float] = {}
+    for pair, depth in _pair_depths(model, data, qpos).items():
+        a, b = _body_pair(model, pair)
+        key = (int(model.body_geomadr[a]), int(model.body_geomadr[b]))
+        out[key] = max(out.get(key, 0.0), depth)
+    return out
+
+
+def _body_pair(model, pair: tuple[int, int]) -> tuple[int, int]:
+    a, b = sorted((int(model.geom_bodyid[pair[0]]), int(model.geom_bodyid[pair[1]])))
+    return a, b
+
+
+@dataclass
+class _Baseline:
+    """What a sweep state is measured against: the contacts of its rest state.
+
+    A geom pair keeps its own rest depth. A pair that was not in contact at rest,
+    but whose two geoms were both part of the rest contact between their two
+    bodies (a hinge barrel turning in its knuckle, one blade sliding on the
+    other), may reach the deepest rest depth of those bodies. Any other pair
+    counts from zero.
+    """
+
+    pairs: dict[tuple[int, int], float]
+    bodies: dict[tuple[int, int], float]
+    members: dict[tuple[int, int], set[int]]
+
+    @classmethod
+    def of(cls, model, depths: dict[tuple[int, int], float]) -> _Baseline:
+        bodies: dict[tuple[int, int], float] = {}
+        members: dict[tuple[int, int], set[int]] = {}
+        for pair, depth in depths.items():
+            key = _body_pair(model, pair)
+            bodies[key] = max(bodies.get(key, 0.0), depth)
+            members.setdefault(key, set()).update(pair)
+        return cls(depths, bodies, members)
+
+    def allowance(self, model, pair: tuple[int, int]) -> float:
+        if pair in self.pairs:
+            return self.pairs[pair]
+        key = _body_pair(model, pair)
+        touching = self.members.get(key, set())
+        return self.bodies[key] if pair[0] in touching and pair[1] in touching else 0.0
 
 
 def _contexts(joints: list[_Joint], swept: _Joint) -> list[tuple[str, dict[int, float]]]:
@@ -119,14 +173,18 @@ def sweep(model, config: ValidateConfig, report: AssetReport) -> None:
     rest = model.qpos0.copy()
     for j in joints:
         rest[j.qpos] = j.rest
+    measure = _pair_depths if config.contacts == "geoms" else _body_depths
     diagonal = report.diagonal
     tol = config.tolerance * diagonal
 
     def body(b: int) -> str:
         return model.body(b).name or "world"
 
-    rest_depths = _pair_depths(model, data, rest)
-    report.rest_contacts = {f"{body(a)}|{body(b)}": d / diagonal for (a, b), d in rest_depths.items()}
+    report.rest_contacts = {}
+    for pair, d in measure(model, data, rest).items():
+        a, b = _body_pair(model, pair)
+        key = f"{body(a)}|{body(b)}"
+        report.rest_contacts[key] = max(report.rest_contacts.get(key, 0.0), d / diagonal)
     worst: dict[tuple[int, int], Penetration] = {}
     overall: Penetration | None = None
     for j in joints:
@@ -135,19 +193,21 @@ def sweep(model, config: ValidateConfig, report: AssetReport) -> None:
             for adr, value in fixed.items():
                 base[adr] = value
             base[j.qpos] = j.rest
-            baseline = _pair_depths(model, data, base)
+            baseline = _Baseline.of(model, measure(model, data, base))
             for value in j.values(config.steps):
                 q = base.copy()
                 q[j.qpos] = value
-                for pair, depth in _pair_depths(model, data, q).items():
-                    new = depth - baseline.get(pair, 0.0)
+                for pair, depth in measure(model, data, q).items():
+                    new = depth - baseline.allowance(model, pair)
                     if new <= 0:
                         continue
-                    p = Penetration(body(pair[0]), body(pair[1]), new, new / diagonal, j.name, float(value), label)
+                    bodies = _body_pair(model, pair)
+                    p = Penetration(body(bodies[0]), body(bodies[1]), new, new / diagonal, j.name, float(value),
+                                    label)
                     if overall is None or new > overall.depth:
                         overall = p
-                    if new > tol and (pair not in worst or new > worst[pair].depth):
-                        worst[pair] = p
+                    if new > tol and (bodies not in worst or new > worst[bodies].depth):
+                        worst[bodies] = p
     report.worst = overall
     report.failures = sorted(worst.values(), key=lambda p: -p.depth)
     if report.failures:

@@ -30,7 +30,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for folder in folders:
             t0 = time.perf_counter()
-            out = convert(folder, Path(tmp) / folder.name)
+            out = convert(folder, Path(tmp) / folder.name, collision="hull")
             t1 = time.perf_counter()
             report = validate_asset(out, ValidateConfig())
             t2 = time.perf_counter()

@@ -1,0 +1,1 @@
+"""Stage 2: convex pieces per link, and their correspondence across the objects of a group."""

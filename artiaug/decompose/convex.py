@@ -1,0 +1,273 @@
+"""Convex pieces of a link with CoACD, and how faithfully they cover the link.
+
+Pure computation: meshes in, hulls and numbers out. Points are (N, 3) float64
+metres in whatever frame the caller uses (the object frame at rest in this
+package); nothing here reads or writes files.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from artiaug.asset import Asset
+from artiaug.simready import Hull, convex_hull
+
+log = logging.getLogger(__name__)
+
+_NOT_IN_KEY = ("samples", "min_points")  # settings that do not change the pieces
+
+
+@dataclass(frozen=True)
+class DecomposeConfig:
+    """CoACD settings and what is done to its output.
+
+    Attributes:
+        threshold: CoACD concavity threshold (fraction of the link's size); lower
+            is more faithful and gives more pieces.
+        max_pieces: most convex pieces per link (CoACD merges down to it).
+        preprocess_resolution: voxel resolution of CoACD's manifold remeshing.
+        mcts_iterations, mcts_depth, mcts_nodes: CoACD's cut search budget.
+        resolution: CoACD's surface sampling resolution for the concavity metric.
+        min_thickness: fraction of the object's bounding-box diagonal; a piece
+            thinner than this is thickened to it, so every piece has a volume.
+        seed: CoACD's random seed.
+        refit: refit each piece to the real surface it contains (off: CoACD's
+            pieces as they are, padded by the remeshing by up to half a voxel).
+        refit_margin: fraction of the link's bounding-box diagonal by which each
+            piece reaches past its cut planes when it is refitted to the surface.
+        samples: surface points drawn per link for the correspondence.
+        min_points: smallest counterpart of a piece; smaller ones are topped up and flagged.
+    """
+
+    threshold: float = 0.05
+    max_pieces: int = 16
+    preprocess_resolution: int = 30
+    mcts_iterations: int = 60
+    mcts_depth: int = 2
+    mcts_nodes: int = 20
+    resolution: int = 2000
+    min_thickness: float = 2e-3
+    seed: int = 0
+    refit: bool = True
+    refit_margin: float = 2e-3
+    samples: int = 4096
+    min_points: int = 16
+
+
+@dataclass(frozen=True)
+class LinkMesh:
+    """The visual geometry of one link merged into one triangle mesh.
+
+    Attributes:
+        vertices: (V, 3) float64 metres, object frame at rest.
+        faces: (F, 3) int64.
+        face_visual: (F,) int64 index of the visual each face came from.
+        visual_names: ``<visual name>`` of each visual (``None`` where unnamed).
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    face_visual: np.ndarray
+    visual_names: tuple[str | None, ...]
+
+
+def link_mesh(asset: Asset, link: str) -> LinkMesh:
+    """All visuals of ``link`` merged, duplicate vertices welded (so CoACD sees one surface)."""
+    visuals = asset.links[link].visuals
+    verts, faces, owner = [], [], []
+    offset = 0
+    for i, visual in enumerate(visuals):
+        verts.append(visual.mesh.vertices)
+        faces.append(visual.mesh.faces + offset)
+        owner.append(np.full(len(visual.mesh.faces), i, dtype=np.int64))
+        offset += len(visual.mesh.vertices)
+    if not visuals:
+        return LinkMesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), np.zeros(0, dtype=np.int64), ())
+    v = np.concatenate(verts)
+    f = np.concatenate(faces)
+    unique, inverse = np.unique(np.round(v, 12), axis=0, return_inverse=True)
+    f = inverse.reshape(-1)[f]
+    keep = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
+    return LinkMesh(unique, f[keep], np.concatenate(owner)[keep], tuple(v.name for v in visuals))
+
+
+def cache_key(vertices: np.ndarray, faces: np.ndarray, config: DecomposeConfig, diagonal: float) -> str:
+    """Hex digest of the mesh content, the settings, the thickening length and the CoACD version."""
+    import coacd
+
+    digest = hashlib.sha256()
+    digest.update(np.ascontiguousarray(vertices, dtype=np.float64).tobytes())
+    digest.update(np.ascontiguousarray(faces, dtype=np.int64).tobytes())
+    settings = {k: v for k, v in asdict(config).items() if k not in _NOT_IN_KEY}
+    digest.update(repr(sorted(settings.items())).encode())
+    digest.update(f"{diagonal:.12g}|coacd {getattr(coacd, '__version__', '?')}".encode())
+    return digest.hexdigest()
+
+
+def decompose_mesh(vertices: np.ndarray, faces: np.ndarray, config: DecomposeConfig,
+                   diagonal: float) -> list[Hull]:
+    """Convex pieces of one mesh, each closed and at least ``config.min_thickness * diagonal`` thick.
+
+    CoACD remeshes the link into a closed manifold (the meshes of the dataset
+    are open and self-intersecting), cuts it and merges the cuts down to
+    ``config.max_pieces``; each piece is then refitted to the real surface it
+    contains (:func:`refit_points`), which removes the padding of the remeshing.
+    ``diagonal`` is the object's bounding-box diagonal in metres. A mesh CoACD
+    cannot cut (too few faces, or CoACD fails) gives its convex hull as one piece.
+    """
+    import coacd
+
+    thickness = config.min_thickness * diagonal
+    if len(faces) < 4 or len(vertices) < 4:
+        return [convex_hull(vertices, thickness)] if len(vertices) else []
+    coacd.set_log_level("error")
+    try:
+        raw = coacd.run_coacd(coacd.Mesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int64)),
+                              threshold=config.threshold, max_convex_hull=config.max_pieces,
+                              preprocess_resolution=config.preprocess_resolution,
+                              mcts_iterations=config.mcts_iterations, mcts_max_depth=config.mcts_depth,
+                              mcts_nodes=config.mcts_nodes, resolution=config.resolution, seed=config.seed)
+    except (RuntimeError, ValueError) as exc:
+        log.warning("CoACD failed (%s); using the convex hull as one piece", exc)
+        raw = []
+    margin = config.refit_margin * float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    refitted = []
+    for v, _ in raw:
+        if len(v) < 4:
+            continue
+        if not config.refit:
+            refitted.append(np.asarray(v, np.float64))
+            continue
+        points = refit_points(vertices, faces, convex_hull(np.asarray(v, np.float64), 0.0), margin)
+        if len(points):
+            refitted.append(points)
+    return [convex_hull(p, thickness) for p in refitted] or [convex_hull(vertices, thickness)]
+
+
+def refit_points(vertices: np.ndarray, faces: np.ndarray, piece: Hull, margin: float) -> np.ndarray:
+    """(P, 3) points of the mesh surface inside ``piece`` grown by ``margin`` metres.
+
+    CoACD cuts a voxel remeshing of the link, which lies up to half a voxel
+    outside the real surface; the hull of the real surface clipped to each cut
+    piece has the same cuts without that padding. Adjacent pieces share their
+    cut planes, so the refitted pieces still cover the surface.
+    """
+    from trimesh.intersections import slice_faces_plane
+
+    lo, hi = piece.vertices.min(0) - margin, piece.vertices.max(0) + margin
+    tri = vertices[faces]
+    near = ((tri.max(1) >= lo) & (tri.min(1) <= hi)).all(axis=1)
+    if not near.any():
+        return np.zeros((0, 3))
+    used, local = np.unique(faces[near], return_inverse=True)
+    v, f = vertices[used], local.reshape(-1, 3)
+    planes = np.unique(np.round(plane_equations(piece), 9), axis=0)
+    for normal, offset in zip(planes[:, :3], planes[:, 3], strict=True):
+        dist = v @ normal - offset - margin
+        if (dist <= 0).all():
+            continue
+        if (dist > 0).all():
+            return np.zeros((0, 3))
+        v, f = slice_faces_plane(v, f, -normal, normal * (offset + margin))[:2]
+        if len(f) == 0:
+            return np.zeros((0, 3))
+    return np.asarray(v[np.unique(f)], dtype=np.float64)
+
+
+def sample_surface(vertices: np.ndarray, faces: np.ndarray, count: int,
+                   rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` area-weighted points on a triangle mesh -> ((count, 3) points, (count,) face index)."""
+    tri = vertices[faces]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    if area.sum() <= 0:  # degenerate mesh: sample its vertices
+        face = rng.integers(0, len(faces), count)
+        return tri[face, 0], face
+    face = rng.choice(len(faces), size=count, p=area / area.sum())
+    r1, r2 = rng.random(count), rng.random(count)
+    s = np.sqrt(r1)
+    points = (1 - s)[:, None] * tri[face, 0] + (s * (1 - r2))[:, None] * tri[face, 1] + (s * r2)[:, None] * tri[face, 2]
+    return points, face
+
+
+def plane_equations(hull: Hull) -> np.ndarray:
+    """(F, 4) outward unit normals and offsets of a convex hull's faces: ``n . p - d <= 0`` inside."""
+    tri = hull.vertices[hull.faces]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    length = np.linalg.norm(normal, axis=1)
+    ok = length > 1e-300
+    normal = normal[ok] / length[ok, None]
+    centre = hull.vertices.mean(axis=0)
+    offset = np.einsum("ij,ij->i", normal, tri[ok, 0])
+    flip = normal @ centre - offset > 0  # make every normal point away from the centre
+    normal[flip] *= -1
+    offset[flip] *= -1
+    return np.concatenate([normal, offset[:, None]], axis=1)
+
+
+def signed_distance_bound(points: np.ndarray, planes: np.ndarray) -> np.ndarray:
+    """(N,) largest plane distance of each point to a convex solid given by (F, 4) ``planes``.
+
+    Negative inside (minus the depth to the nearest face), zero on the surface,
+    and outside a lower bound of the true distance (exact in front of a face).
+    """
+    return (points @ planes[:, :3].T - planes[:, 3]).max(axis=1)
+
+
+@dataclass(frozen=True)
+class Fidelity:
+    """How closely the union of pieces follows the link surface, as fractions of the link's bbox diagonal.
+
+    Attributes:
+        mean, p95: over both directions together (link surface to pieces, and
+            the union's outer surface to the link surface).
+        to_pieces_p95: link surface to the nearest piece surface only (missed geometry).
+        to_link_p95: pieces' outer surface to the link only (added volume).
+        pieces: number of pieces.
+    """
+
+    mean: float
+    p95: float
+    to_pieces_p95: float
+    to_link_p95: float
+    pieces: int
+
+
+def fidelity(mesh: LinkMesh, pieces: list[Hull], samples: int = 4000, seed: int = 0) -> Fidelity:
+    """Two-sided surface distance between ``pieces``' union and ``mesh`` (see :class:`Fidelity`).
+
+    Piece-surface samples that lie inside another piece are not on the union's
+    surface and are left out.
+    """
+    import trimesh
+
+    rng = np.random.default_rng(seed)
+    diagonal = float(np.linalg.norm(np.ptp(mesh.vertices, axis=0))) or 1.0
+    link_points, _ = sample_surface(mesh.vertices, mesh.faces, samples, rng)
+    verts, faces, offset = [], [], 0
+    for hull in pieces:
+        verts.append(hull.vertices)
+        faces.append(hull.faces + offset)
+        offset += len(hull.vertices)
+    union = trimesh.Trimesh(np.concatenate(verts), np.concatenate(faces), process=False)
+    _, to_pieces, _ = trimesh.proximity.closest_point(union, link_points)
+    counts = np.array([max(1, int(samples * len(h.faces) / len(union.faces))) for h in pieces])
+    planes = [plane_equations(h) for h in pieces]
+    outer = []
+    for i, hull in enumerate(pieces):
+        pts, _ = sample_surface(hull.vertices, hull.faces, int(counts[i]), rng)
+        inside_other = np.zeros(len(pts), dtype=bool)
+        for k, pl in enumerate(planes):
+            if k != i:
+                inside_other |= signed_distance_bound(pts, pl) < -1e-9 * diagonal
+        outer.append(pts[~inside_other])
+    outer_points = np.concatenate(outer)
+    link = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
+    to_link = trimesh.proximity.closest_point(link, outer_points)[1] if len(outer_points) else np.zeros(1)
+    both = np.concatenate([to_pieces, to_link]) / diagonal
+    return Fidelity(mean=float(both.mean()), p95=float(np.percentile(both, 95)),
+                    to_pieces_p95=float(np.percentile(to_pieces, 95) / diagonal),
+                    to_link_p95=float(np.percentile(to_link, 95) / diagonal), pieces=len(pieces))

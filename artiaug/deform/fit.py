@@ -1,0 +1,108 @@
+"""Pieces ready for deformation, and the coefficients that deform a piece onto a target.
+
+A deformation of piece c with bases B (K, 42, 3) and coefficients z (K,) moves
+its cage by sum_k z_k B_k and every point x = Phi(x) t_c with it:
+x' = x + Phi(x) (sum_k z_k B_k). For fixed nearest-neighbour matches the
+Chamfer objective is linear least squares in z, so a few rounds of matching and
+solving are exact for the matches found. Everything here is in the piece's
+normalised frame (see :func:`artiaug.deform.network.normalise`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from artiaug.decompose.convex import sample_surface
+from artiaug.deform.cage import fit_cage
+from artiaug.deform.mvc import mean_value_coordinates
+from artiaug.deform.network import Frame, normalise
+from artiaug.simready import Hull
+
+
+@dataclass(frozen=True)
+class PreparedPiece:
+    """A convex piece in its normalised frame.
+
+    Attributes:
+        frame: normalisation (metres <-> unit frame).
+        points: (N, 3) surface samples, normalised.
+        cage: (42, 3) cage vertices, normalised.
+        weights: (N, 42) mean value coordinates of ``points`` in the cage.
+        faces: (80, 3) cage faces.
+    """
+
+    frame: Frame
+    points: np.ndarray
+    cage: np.ndarray
+    weights: np.ndarray
+    faces: np.ndarray
+
+
+def prepare_piece(piece: Hull, count: int, rng: np.random.Generator) -> PreparedPiece:
+    """Sample ``count`` surface points of ``piece``, fit its cage, compute the coordinates."""
+    frame = normalise(piece.vertices)
+    unit = Hull(frame.to_unit(piece.vertices), piece.faces)
+    cage = fit_cage(unit)
+    points, _ = sample_surface(unit.vertices, unit.faces, count, rng)
+    return PreparedPiece(frame, points, cage.vertices, mean_value_coordinates(points, cage.vertices, cage.faces),
+                         cage.faces)
+
+
+def displacement_basis(weights: np.ndarray, bases: np.ndarray) -> np.ndarray:
+    """(N, 3, K) point displacement per unit coefficient: Phi (N, 42) applied to bases (K, 42, 3)."""
+    return np.einsum("nv,kvd->ndk", weights, bases)
+
+
+def chamfer(a: np.ndarray, b: np.ndarray) -> float:
+    """Squared Chamfer distance: mean squared nearest distance a -> b plus b -> a."""
+    return float((cKDTree(b).query(a)[0] ** 2).mean() + (cKDTree(a).query(b)[0] ** 2).mean())
+
+
+def solve_coefficients(points: np.ndarray, weights: np.ndarray, bases: np.ndarray, target: np.ndarray,
+                       rounds: int = 6, regularisation: float = 1e-3) -> np.ndarray:
+    """(K,) coefficients that deform ``points`` (N, 3) onto ``target`` (M, 3), both normalised.
+
+    Each round matches every deformed point to its nearest target point and
+    every target point to its nearest deformed point, then solves the
+    ridge-regularised least squares for z (``regularisation`` x the mean
+    diagonal of the normal matrix), so a degenerate basis cannot make z explode.
+    """
+    a = displacement_basis(weights, bases)  # (N, 3, K)
+    k = a.shape[2]
+    z = np.zeros(k)
+    target_tree = cKDTree(target)
+    for _ in range(rounds):
+        moved = points + a @ z
+        forward = target_tree.query(moved)[1]
+        backward = cKDTree(moved).query(target)[1]
+        rows = np.concatenate([a, a[backward]]).reshape(-1, k)
+        rhs = np.concatenate([target[forward] - points, target - points[backward]]).reshape(-1)
+        normal = rows.T @ rows
+        ridge = regularisation * max(float(np.trace(normal)) / k, 1e-12)
+        z = np.linalg.solve(normal + ridge * np.eye(k), rows.T @ rhs)
+    return z
+
+
+def deform(piece: PreparedPiece, bases: np.ndarray, z: np.ndarray, points: np.ndarray | None = None,
+           weights: np.ndarray | None = None) -> np.ndarray:
+    """(N, 3) normalised points of the piece (or of ``points`` with their ``weights``) deformed by z."""
+    pts = piece.points if points is None else points
+    w = piece.weights if weights is None else weights
+    return pts + w @ np.einsum("k,kvd->vd", z, bases)
+
+
+def count_inverted(vertices: np.ndarray, moved: np.ndarray, faces: np.ndarray, tolerance: float = 1e-12) -> int:
+    """Triangles whose normal flips or whose area collapses (below ``tolerance`` x the mean area) when
+    (V, 3) ``vertices`` move to ``moved``."""
+    def normals(v: np.ndarray) -> np.ndarray:
+        return np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
+
+    before, after = normals(vertices), normals(moved)
+    area_before, area_after = np.linalg.norm(before, axis=1), np.linalg.norm(after, axis=1)
+    ok = area_before > tolerance * max(area_before.mean(), 1e-300)
+    flipped = np.einsum("ij,ij->i", before, after) <= 0
+    collapsed = area_after <= tolerance * max(area_before.mean(), 1e-300)
+    return int((ok & (flipped | collapsed)).sum())

@@ -1,0 +1,182 @@
+"""Training the basis network: alternating coefficient solves (z-steps) and network updates (theta-steps).
+
+Loss of a theta-step, for pairs (piece c, target points Q) with z fixed:
+Chamfer(c deformed by Phi B_theta z, Q) + lambda_orth * L_orth + lambda_sp * L_sp,
+where L_orth is the mean squared dot product between different (normalised)
+bases and L_sp the mean absolute basis entry. Pure computation on arrays and
+tensors; the caller saves the weights.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from artiaug.deform.fit import PreparedPiece, chamfer, prepare_piece, solve_coefficients
+from artiaug.deform.network import BasisNetwork
+from artiaug.simready import Hull
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimisation settings.
+
+    Attributes:
+        epochs: passes over the pairs; each starts with a z-step over all pairs.
+        batch: pairs per theta-step.
+        lr: Adam learning rate, halved every ``halve_every`` epochs.
+        orthogonality, sparsity: weights of L_orth and L_sp.
+        loss_points: points of each piece and target used in the Chamfer loss.
+        solver_rounds, regularisation: see :func:`~artiaug.deform.fit.solve_coefficients`.
+        seed: every random choice (sampling, batches, initial weights).
+    """
+
+    epochs: int = 20
+    batch: int = 16
+    lr: float = 1e-3
+    halve_every: int = 10
+    orthogonality: float = 1e-4
+    sparsity: float = 1e-4
+    loss_points: int = 1024
+    solver_rounds: int = 6
+    regularisation: float = 1e-3
+    seed: int = 0
+
+
+@dataclass
+class TrainingPair:
+    """A prepared source piece and its target (N, 3) points in the piece's normalised frame."""
+
+    piece: PreparedPiece
+    target: np.ndarray
+
+
+@dataclass
+class TrainLog:
+    """Losses per epoch and the time taken."""
+
+    chamfer: list[float] = field(default_factory=list)
+    total: list[float] = field(default_factory=list)
+    seconds: float = 0.0
+
+
+def prepare_pairs(pairs: list[tuple[Hull, np.ndarray]], points: int, seed: int) -> list[TrainingPair]:
+    """(piece, target metres) pairs -> pieces sampled, caged and weighted, targets in the piece's frame.
+
+    A piece that appears in several pairs is prepared once.
+    """
+    rng = np.random.default_rng(seed)
+    prepared: dict[bytes, PreparedPiece] = {}
+    out = []
+    for hull, target in pairs:
+        key = np.ascontiguousarray(hull.vertices).tobytes()
+        if key not in prepared:
+            prepared[key] = prepare_piece(hull, points, rng)
+        piece = prepared[key]
+        out.append(TrainingPair(piece, piece.frame.to_unit(np.asarray(target, np.float64))))
+    return out
+
+
+def predict_bases(network: BasisNetwork, pieces: list[PreparedPiece], device: torch.device,
+                  batch: int = 32) -> np.ndarray:
+    """(P, K, 42, 3) bases of every piece, no gradients."""
+    network.eval()
+    out = []
+    with torch.no_grad():
+        for i in range(0, len(pieces), batch):
+            chunk = pieces[i:i + batch]
+            pts = torch.tensor(np.stack([p.points for p in chunk]), dtype=torch.float32, device=device)
+            cage = torch.tensor(np.stack([p.cage for p in chunk]), dtype=torch.float32, device=device)
+            out.append(network(pts, cage).double().cpu().numpy())
+    return np.concatenate(out) if out else np.zeros((0, network.config.bases, 42, 3))
+
+
+def solve_all(network: BasisNetwork, pairs: list[TrainingPair], device: torch.device,
+              config: TrainConfig) -> np.ndarray:
+    """(P, K) coefficients of every pair for the network's current bases."""
+    bases = predict_bases(network, [p.piece for p in pairs], device)
+    n = config.loss_points  # the samples are in random order: the first n are a random subset
+    return np.stack([solve_coefficients(p.piece.points[:n], p.piece.weights[:n], b, p.target, config.solver_rounds,
+                                         config.regularisation) for p, b in zip(pairs, bases, strict=True)])
+
+
+def mean_fit(network: BasisNetwork, pairs: list[TrainingPair], device: torch.device, config: TrainConfig) -> float:
+    """Mean squared Chamfer distance of every pair after its coefficients are solved (normalised units)."""
+    bases = predict_bases(network, [p.piece for p in pairs], device)
+    n = config.loss_points
+    out = []
+    for p, b in zip(pairs, bases, strict=True):
+        z = solve_coefficients(p.piece.points[:n], p.piece.weights[:n], b, p.target, config.solver_rounds,
+                               config.regularisation)
+        out.append(chamfer(p.piece.points + p.piece.weights @ np.einsum("k,kvd->vd", z, b), p.target))
+    return float(np.mean(out)) if out else 0.0
+
+
+def _chamfer_torch(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    d = torch.cdist(a, b) ** 2  # (B, N, M)
+    return d.min(dim=2).values.mean(dim=1) + d.min(dim=1).values.mean(dim=1)
+
+
+def regularisers(bases: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """L_orth and L_sp of (B, K, 42, 3) bases."""
+    flat = bases.flatten(2)
+    unit = flat / flat.norm(dim=2, keepdim=True).clamp_min(1e-9)
+    gram = unit @ unit.transpose(1, 2)
+    k = gram.shape[1]
+    off = gram - torch.eye(k, device=gram.device)
+    return (off**2).mean(), flat.abs().mean()
+
+
+def train(network: BasisNetwork, pairs: list[TrainingPair], config: TrainConfig, device: torch.device,
+          progress: Callable[[int, float], None] | None = None) -> TrainLog:
+    """Alternate z-steps and theta-steps for ``config.epochs`` epochs; ``progress(epoch, loss)`` after each."""
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed)
+    network.to(device)
+    optimiser = torch.optim.Adam(network.parameters(), lr=config.lr)
+    schedule = torch.optim.lr_scheduler.StepLR(optimiser, step_size=max(config.halve_every, 1), gamma=0.5)
+    history = TrainLog()
+    start = time.perf_counter()
+    for epoch in range(config.epochs):
+        z = torch.tensor(solve_all(network, pairs, device, config), dtype=torch.float32, device=device)
+        network.train()
+        order = rng.permutation(len(pairs))
+        losses, totals = [], []
+        for i in range(0, len(order), config.batch):
+            idx = order[i:i + config.batch]
+            chunk = [pairs[j] for j in idx]
+            pts = torch.tensor(np.stack([p.piece.points for p in chunk]), dtype=torch.float32, device=device)
+            cage = torch.tensor(np.stack([p.piece.cage for p in chunk]), dtype=torch.float32, device=device)
+            sub = [rng.choice(len(p.piece.points), config.loss_points, replace=False) for p in chunk]
+            w = torch.tensor(np.stack([p.piece.weights[s] for p, s in zip(chunk, sub, strict=True)]),
+                             dtype=torch.float32, device=device)
+            src = torch.tensor(np.stack([p.piece.points[s] for p, s in zip(chunk, sub, strict=True)]),
+                               dtype=torch.float32, device=device)
+            tgt = torch.tensor(np.stack([p.target[rng.choice(len(p.target), config.loss_points)] for p in chunk]),
+                               dtype=torch.float32, device=device)
+            bases = network(pts, cage)  # (B, K, 42, 3)
+            offsets = torch.einsum("bk,bkvd->bvd", z[torch.as_tensor(idx, device=device)], bases)
+            moved = src + w @ offsets
+            fit = _chamfer_torch(moved, tgt).mean()
+            orth, sparse = regularisers(bases)
+            loss = fit + config.orthogonality * orth + config.sparsity * sparse
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            losses.append(float(fit.detach()))
+            totals.append(float(loss.detach()))
+        schedule.step()
+        history.chamfer.append(float(np.mean(losses)) if losses else 0.0)
+        history.total.append(float(np.mean(totals)) if totals else 0.0)
+        if progress:
+            progress(epoch, history.chamfer[-1])
+        log.debug("epoch %d: chamfer %.3g", epoch, history.chamfer[-1])
+    history.seconds = time.perf_counter() - start
+    return history

@@ -1,0 +1,144 @@
+"""The pretrain and train stages: training pairs from the corpus or a work folder in, checkpoints out.
+
+``pretrain`` trains the basis network from scratch on the procedural transfer
+corpus (and, given a dataset, on corresponding pieces of its categories);
+``train`` fine-tunes the shipped (or given) weights on the pieces of one
+category's work folder. Each writes the checkpoint and a JSON record of the
+command, corpus, seed and losses beside it.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from artiaug.deform.network import BasisNetwork, NetworkConfig, load_checkpoint, save_checkpoint, select_device
+from artiaug.deform.train import TrainConfig, mean_fit, prepare_pairs, train
+from artiaug.io.pieces import read_correspondence, read_object_pieces
+from artiaug.io.workfolder import read_json, write_json
+from artiaug.simready import Hull
+
+PRETRAINED = Path(__file__).parent / "deform" / "weights" / "pretrained.pt"
+MODEL_FILE = "bases.pt"
+TRAIN_FILE = "train.json"
+
+Progress = Callable[[int, float], None]
+Pairs = list[tuple[Hull, np.ndarray]]
+
+
+def category_pairs(work: Path, members: list[str] | None = None) -> Pairs:
+    """Every (reference piece, counterpart points) of a decomposed work folder, metres.
+
+    Counterparts are put in the reference's handedness. ``members`` restricts
+    both ends of each pair to those objects (a training split).
+    """
+    work = Path(work)
+    decomposed = read_json(work / "decompose.json")
+    chosen = set(members) if members is not None else None
+    items: dict[str, object] = {}
+    pairs: Pairs = []
+    for t in decomposed["transfers"]:
+        ref, other = t["reference"], t["other"]
+        if chosen is not None and not (ref in chosen and other in chosen):
+            continue
+        for key in (ref, other):
+            if key not in items:
+                items[key] = read_object_pieces(work, key)
+        corr = read_correspondence(work, ref, other)
+        samples = items[other].samples
+        for m, piece_index in enumerate(corr.pieces):
+            pairs.append((items[ref].pieces[int(piece_index)], corr.counterpart(samples, m)))
+    return pairs
+
+
+def _record(kind: str, config: TrainConfig, network: BasisNetwork, history, extra: dict) -> dict:
+    return {"stage": kind, "command": " ".join(["artiaug", *sys.argv[1:]]) if sys.argv else "",
+            "network": network.metadata(), "train": asdict(config), "epoch_chamfer": history.chamfer,
+            "final_chamfer": history.chamfer[-1] if history.chamfer else None, "seconds": round(history.seconds, 1),
+            **extra}
+
+
+def dataset_pairs(data: Path, categories: list[str], per_category: int, seed: int) -> tuple[Pairs, dict]:
+    """Up to ``per_category`` piece pairs from each category of ``data`` (ingested and decomposed apart)."""
+    from artiaug.pipeline import decompose, ingest
+
+    rng = np.random.default_rng(seed)
+    pairs: Pairs = []
+    counts = {}
+    with tempfile.TemporaryDirectory(prefix="artiaug-pretrain-") as tmp:
+        for category in categories:
+            work = Path(tmp) / category
+            ingest(data, category, work)
+            decompose(work)
+            found = category_pairs(work)
+            pick = rng.permutation(len(found))[:per_category]
+            pairs.extend(found[i] for i in pick)
+            counts[category] = len(pick)
+    return pairs, counts
+
+
+def pretrain(out: Path, *, pairs: int = 400, data: Path | None = None, categories: list[str] | None = None,
+             per_category: int = 100, config: TrainConfig | None = None, device: str = "auto",
+             progress: Progress | None = None) -> dict:
+    """Train a basis network from scratch on the transfer corpus; write ``out`` and ``out``.json."""
+    from artiaug.deform.corpus import make_corpus
+
+    config = config or TrainConfig()
+    start = time.perf_counter()
+    corpus = [(p.source, p.target) for p in make_corpus(pairs, config.seed)]
+    counts: dict = {"procedural": len(corpus)}
+    if data is not None and categories:
+        extra, per = dataset_pairs(data, categories, per_category, config.seed)
+        corpus.extend(extra)
+        counts.update(per)
+    network = BasisNetwork(NetworkConfig())
+    prepared = prepare_pairs(corpus, network.config.points, config.seed)
+    history = train(network, prepared, config, select_device(device), progress)
+    record = _record("pretrain", config, network, history,
+                     {"corpus": counts, "total_seconds": round(time.perf_counter() - start, 1)})
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(out, network.cpu(), record)
+    write_json(out.with_suffix(".json"), record)
+    return record
+
+
+def subsample(pairs: Pairs, limit: int, seed: int) -> Pairs:
+    """At most ``limit`` of ``pairs``, drawn from ``seed`` (all of them when there are fewer)."""
+    if len(pairs) <= limit:
+        return pairs
+    return [pairs[i] for i in sorted(np.random.default_rng(seed).permutation(len(pairs))[:limit])]
+
+
+FINE_TUNE = TrainConfig(epochs=8, lr=3e-4)
+
+
+def fine_tune(work: Path, *, weights: Path | None = None, members: list[str] | None = None,
+              config: TrainConfig = FINE_TUNE, max_pairs: int = 200, device: str = "auto",
+              out: Path | None = None, progress: Progress | None = None) -> dict:
+    """Fine-tune ``weights`` (default: the shipped pre-trained ones) on a work folder's pairs.
+
+    At most ``max_pairs`` (piece, counterpart) pairs are used, drawn from
+    ``config.seed``, which bounds the time on a laptop CPU. Writes ``bases.pt``
+    and ``train.json`` in the work folder (or ``out``).
+    """
+    dev = select_device(device)
+    network, source = load_checkpoint(weights or PRETRAINED, dev)
+    prepared = prepare_pairs(subsample(category_pairs(work, members), max_pairs, config.seed),
+                             network.config.points, config.seed)
+    before = mean_fit(network, prepared, dev, config)
+    history = train(network, prepared, config, dev, progress)
+    record = _record("train", config, network, history,
+                     {"weights": str(weights or PRETRAINED), "pretrained_record": source.get("corpus"),
+                      "pairs": len(prepared), "members": members, "fit_before": before,
+                      "fit_after": mean_fit(network, prepared, dev, config)})
+    out = Path(out) if out else Path(work) / MODEL_FILE
+    save_checkpoint(out, network.cpu(), record)
+    write_json(out.with_name(TRAIN_FILE), record)
+    return record

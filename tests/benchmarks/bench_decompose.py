@@ -1,0 +1,179 @@
+"""Benchmark of the decompose stage on the shared PartNet-Mobility sample (``make bench``).
+
+Writes one JSON file with:
+
+- timing: cold (empty cache) and cached ``decompose`` of the 4 Scissors, all links;
+- fidelity: per link of all 61 objects, the two-sided surface distance between
+  the union of pieces and the link mesh (mean, 95th percentile, fraction of the
+  link's bounding-box diagonal) and the number of pieces, with medians;
+- validity: every object converted with piece and with hull collision, loaded
+  in MuJoCo and PyBullet and swept, contacts measured per mesh pair and per
+  body pair; pass rates and failures;
+- Scissors: worst new penetration over the sweep and where, with the default
+  pieces, fine pieces, CoACD's pieces without refitting, and hulls;
+- correspondence: Laptop, Bucket and Scissors, every ordered pair, counterpart
+  sizes and the part-name agreement rate.
+
+The timing runs in an empty temporary cache; everything else uses the user's
+piece cache (``$ARTIAUG_CACHE`` or ``~/.cache/artiaug``), so that only the first
+run pays for decomposing all 61 objects (32 minutes on 2 cores).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from artiaug.decompose.convex import DecomposeConfig, fidelity, link_mesh
+from artiaug.io.dataset import find_objects, load_object
+from artiaug.io.pieces import read_correspondence
+from artiaug.pipeline import convert, decompose, ingest, link_pieces
+from artiaug.validate import ValidateConfig, validate_asset
+
+FINE = DecomposeConfig(threshold=0.02, max_pieces=48, preprocess_resolution=50, mcts_iterations=150, mcts_depth=3)
+UNREFITTED = DecomposeConfig(refit=False)
+
+
+def _where(report) -> dict:
+    w = report.worst
+    if w is None:
+        return {"worst_new_penetration": 0.0, "at": ""}
+    return {"worst_new_penetration": round(w.fraction, 5),
+            "at": f"{w.body_a}|{w.body_b} {w.joint}={w.value:.3f} ({w.context})"}
+
+
+def _timing(data: Path, work: Path) -> dict:
+    ingest(data, "Scissors", work)
+    previous = os.environ.get("ARTIAUG_CACHE")
+    os.environ["ARTIAUG_CACHE"] = str(work / "cache")
+    try:
+        t0 = time.perf_counter()
+        cold = decompose(work)
+        t1 = time.perf_counter()
+        decompose(work)
+        t2 = time.perf_counter()
+    finally:
+        if previous is None:
+            del os.environ["ARTIAUG_CACHE"]
+        else:
+            os.environ["ARTIAUG_CACHE"] = previous
+    return {"objects": len({lp.object_id for lp in cold.links}), "links": len(cold.links),
+            "cold_s": round(t1 - t0, 2), "cold_pieces_s": round(cold.seconds_pieces, 2),
+            "cached_s": round(t2 - t1, 2), "cpus": os.cpu_count()}
+
+
+def _fidelity(folders: list[Path]) -> tuple[list[dict], dict]:
+    assets = [load_object(f) for f in folders]
+    t0 = time.perf_counter()
+    found = link_pieces(assets, DecomposeConfig())
+    seconds = time.perf_counter() - t0
+    by_id = {a.object_id: a for a in assets}
+    rows = []
+    for lp in found:
+        fit = fidelity(link_mesh(by_id[lp.object_id], lp.link), lp.pieces)
+        rows.append({"id": lp.object_id, "category": by_id[lp.object_id].category, "link": lp.link,
+                     "faces": lp.faces, "pieces": fit.pieces, "mean": round(fit.mean, 5), "p95": round(fit.p95, 5),
+                     "missed_p95": round(fit.to_pieces_p95, 5), "added_p95": round(fit.to_link_p95, 5),
+                     "coacd_s": round(lp.seconds, 2)})
+    medians = {k: round(statistics.median(r[k] for r in rows), 5) for k in ("mean", "p95", "pieces")}
+    medians["links"] = len(rows)
+    medians["decompose_all_s"] = round(seconds, 1)
+    return rows, medians
+
+
+def _validity(folders: list[Path], out: Path) -> tuple[list[dict], dict]:
+    rows = []
+    modes = [f"{c}/{m}" for c in ("pieces", "hull") for m in ("geoms", "bodies")]
+    for folder in folders:
+        row = {"id": folder.name}
+        for collision in ("pieces", "hull"):
+            exported = convert(folder, out / collision / folder.name, collision=collision)
+            for contacts in ("geoms", "bodies"):
+                report = validate_asset(exported, ValidateConfig(contacts=contacts))
+                row[f"{collision}/{contacts}"] = {
+                    "passed": report.passed, "failed_checks": [c.name for c in report.checks if not c.passed],
+                    **_where(report)}
+        rows.append(row)
+    summary = {}
+    for mode in modes:
+        summary[mode] = {
+            "passed": sum(r[mode]["passed"] for r in rows),
+            "load_mujoco": sum("load_mujoco" not in r[mode]["failed_checks"] for r in rows),
+            "load_pybullet": sum("load_pybullet" not in r[mode]["failed_checks"] for r in rows),
+            "dynamics": sum("dynamics" not in r[mode]["failed_checks"] for r in rows),
+            "failing": [f"{r['id']}: {r[mode]['at']} {r[mode]['worst_new_penetration']:.2%}"
+                        for r in rows if not r[mode]["passed"]]}
+    return rows, summary
+
+
+def _scissors(folders: list[Path], out: Path) -> list[dict]:
+    rows = []
+    for folder in folders:
+        row = {"id": folder.name}
+        for name, config in (("pieces", DecomposeConfig()), ("fine_pieces", FINE), ("unrefitted_coacd", UNREFITTED)):
+            report = validate_asset(convert(folder, out / name / folder.name, decompose_config=config),
+                                    ValidateConfig())
+            row[name] = {"passed": report.passed, **_where(report)}
+        report = validate_asset(convert(folder, out / "hull" / folder.name, collision="hull"), ValidateConfig())
+        row["hull"] = {"passed": report.passed, **_where(report)}
+        rows.append(row)
+    return rows
+
+
+def _correspondence(data: Path, work: Path) -> dict:
+    out = {}
+    for category in ("Laptop", "Bucket", "Scissors"):
+        folder = work / category
+        ingest(data, category, folder)
+        summary = decompose(folder)
+        smallest = min(len(i) for t in summary.transfers
+                       for i in read_correspondence(folder, t.reference, t.other).indices)
+        out[category] = {
+            "objects": len({lp.object_id for lp in summary.links}), "ordered_pairs": len(summary.transfers),
+            "pieces_compared": sum(t.labels_compared for t in summary.transfers),
+            "label_agreement": round(summary.agreement() or 0.0, 4),
+            "smallest_counterpart_points": int(smallest),
+            "pieces_with_empty_primary": sum(len(t.empty) for t in summary.transfers),
+            "pieces_flagged": sum(len(t.flagged) for t in summary.transfers),
+            "pieces_transferred": sum(t.pieces for t in summary.transfers),
+            "transfer_s": round(summary.seconds_transfer, 2)}
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--data", type=Path, required=True, help="PartNet-Mobility dataset/ folder")
+    parser.add_argument("--out", type=Path, required=True, help="JSON file to write")
+    args = parser.parse_args()
+    folders, _ = find_objects(args.data, None)
+    scissors = [f for f in folders if load_object(f).category == "Scissors"]
+    with tempfile.TemporaryDirectory() as tmp:
+        result: dict = {
+            "benchmark": "decompose: CoACD pieces refitted to the surface, correspondence by transfer",
+            "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
+                        "cpus": os.cpu_count()},
+            "defaults": DecomposeConfig().__dict__,
+            "scissors_timing": _timing(args.data, Path(tmp) / "timing"),
+        }
+        rows, medians = _fidelity(folders)
+        result["fidelity_medians"] = medians
+        validity_rows, validity = _validity(folders, Path(tmp) / "validity")
+        result["validity"] = validity
+        result["scissors_sweep"] = _scissors(scissors, Path(tmp) / "scissors")
+        result["correspondence"] = _correspondence(args.data, Path(tmp) / "work")
+        result["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+        result["fidelity_per_link"] = rows
+        result["validity_per_object"] = validity_rows
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,194 @@
+"""Convex pieces (CoACD, refitted), their cache and artefacts, and correspondence by transfer."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from artiaug.decompose.convex import DecomposeConfig, decompose_mesh, fidelity, link_mesh, plane_equations
+from artiaug.decompose.correspond import Box, best_mirror, majority, own_piece, part_label, transfer
+from artiaug.io.dataset import load_object
+from artiaug.io.pieces import (
+    ObjectPieces,
+    PairCorrespondence,
+    read_correspondence,
+    read_object_pieces,
+    write_correspondence,
+    write_object_pieces,
+)
+from artiaug.pipeline import convert, link_pieces
+from artiaug.simready import Hull
+from artiaug.validate.run import _joints, _pair_depths, load_mujoco
+
+# A U in the xy plane (bar along x at the bottom, prongs up to y = 0.2, 4 cm deep in z),
+# and a 6 cm box sliding down the U's opening along -y: its bottom face is at y = 0.14 - q.
+U_OPENING_FLOOR = 0.04
+BOX_BOTTOM_AT_REST = 0.14
+
+
+def _box(lo: tuple[float, float, float], hi: tuple[float, float, float]) -> trimesh.Trimesh:
+    return trimesh.creation.box(bounds=np.array([lo, hi]))
+
+
+def _write_obj(mesh: trimesh.Trimesh, path: Path) -> None:
+    lines = [f"v {x:.9g} {y:.9g} {z:.9g}" for x, y, z in mesh.vertices]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in mesh.faces]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def write_u_and_box(folder: Path) -> Path:
+    """The U is one visual mesh (three overlapping boxes, as PartNet-Mobility meshes often are)."""
+    (folder / "textured_objs").mkdir(parents=True)
+    u = trimesh.util.concatenate([_box((-0.1, 0.0, -0.02), (0.1, U_OPENING_FLOOR, 0.02)),
+                                  _box((-0.1, 0.0, -0.02), (-0.08, 0.2, 0.02)),
+                                  _box((0.08, 0.0, -0.02), (0.1, 0.2, 0.02))])
+    _write_obj(u, folder / "textured_objs" / "u.obj")
+    _write_obj(_box((-0.03, BOX_BOTTOM_AT_REST, -0.015), (0.03, BOX_BOTTOM_AT_REST + 0.06, 0.015)),
+               folder / "textured_objs" / "box.obj")
+    (folder / "mobility.urdf").write_text("""<?xml version="1.0"?>
+<robot name="u_and_box">
+  <link name="base"/>
+  <link name="u"><visual name="frame-1"><geometry><mesh filename="textured_objs/u.obj"/></geometry></visual></link>
+  <link name="slider">
+    <visual name="block-2"><geometry><mesh filename="textured_objs/box.obj"/></geometry></visual>
+  </link>
+  <joint name="fix" type="fixed"><parent link="base"/><child link="u"/></joint>
+  <joint name="slide" type="prismatic"><parent link="u"/><child link="slider"/><axis xyz="0 -1 0"/>
+    <limit lower="0" upper="0.13" effort="1" velocity="1"/></joint>
+</robot>
+""")
+    (folder / "meta.json").write_text('{"model_cat": "Test", "anno_id": "u"}')
+    return folder
+
+
+def _contact_depths(folder: Path, values: np.ndarray) -> np.ndarray:
+    """Deepest contact between the U and the box at each slider value, metres (0: no contact)."""
+    import mujoco
+
+    model = load_mujoco(folder / "mobility.urdf")
+    data = mujoco.MjData(model)
+    [joint] = _joints(model)
+    out = []
+    for q in values:
+        qpos = model.qpos0.copy()
+        qpos[joint.qpos] = q
+        out.append(max(_pair_depths(model, data, qpos).values(), default=0.0))
+    return np.array(out)
+
+
+def test_pieces_see_the_u_opening_where_the_hull_does_not(tmp_path: Path):
+    folder = write_u_and_box(tmp_path / "u")
+    values = np.linspace(0.0, 0.13, 27)
+    hull = _contact_depths(convert(folder, tmp_path / "hull", collision="hull"), values)
+    pieces = _contact_depths(convert(folder, tmp_path / "pieces", collision="pieces"), values)
+    assert (hull > 0).all(), "the U's convex hull fills its opening"
+    bottom = BOX_BOTTOM_AT_REST - values
+    # CoACD may leave a concavity of up to threshold x size filled (here a few mm above the floor)
+    apart, touching = bottom > U_OPENING_FLOOR + 0.01, bottom < U_OPENING_FLOOR - 0.001
+    assert apart.sum() >= 15 and touching.sum() >= 5
+    assert (pieces[apart] == 0).all(), f"contact where the meshes are apart: {pieces[apart]}"
+    expected = U_OPENING_FLOOR - bottom[touching]
+    assert (pieces[touching] >= expected - 0.001).all(), f"too shallow: {pieces[touching]} vs {expected}"
+    assert (pieces[touching] <= expected + 0.05 * 0.2).all(), f"too deep: {pieces[touching]} vs {expected}"
+    assert (np.diff(pieces[touching]) > 0).all()
+
+
+def test_pieces_are_closed_convex_and_faithful(tmp_path: Path):
+    asset = load_object(write_u_and_box(tmp_path / "u"))
+    mesh = link_mesh(asset, "u")
+    pieces = decompose_mesh(mesh.vertices, mesh.faces, DecomposeConfig(), asset.bbox_diagonal())
+    assert 3 <= len(pieces) <= DecomposeConfig().max_pieces
+    for p in pieces:
+        tm = trimesh.Trimesh(p.vertices, p.faces, process=False)
+        assert tm.is_watertight and tm.volume > 0
+        assert (np.abs(tm.vertices @ plane_equations(p)[:, :3].T - plane_equations(p)[:, 3]).min(axis=1)
+                < 1e-9).all(), "every vertex lies on a face plane"
+    fit = fidelity(mesh, pieces)
+    assert fit.mean < 0.01 and fit.to_link_p95 < 0.02, fit
+
+
+def test_flat_link_gives_pieces_with_volume():
+    square = trimesh.creation.box(extents=(0.3, 0.2, 1e-9))
+    config = DecomposeConfig()
+    pieces = decompose_mesh(np.asarray(square.vertices), np.asarray(square.faces), config, diagonal=0.36)
+    assert pieces
+    for p in pieces:
+        tm = trimesh.Trimesh(p.vertices, p.faces, process=False)
+        assert tm.volume > 0.3 * 0.2 * config.min_thickness * 0.36 * 0.5
+
+
+def test_link_pieces_are_cached_by_content(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    monkeypatch.setenv("ARTIAUG_CACHE", str(tmp_path / "cache"))
+    asset = load_object(write_u_and_box(tmp_path / "u"))
+    first = link_pieces([asset], DecomposeConfig(), jobs=1)
+    again = link_pieces([asset], DecomposeConfig(), jobs=1)
+    assert [lp.link for lp in first] == ["u", "slider"] and not any(lp.cached for lp in first)
+    assert all(lp.cached for lp in again)
+    for a, b in zip(first, again, strict=True):
+        assert all(np.array_equal(p.vertices, q.vertices) for p, q in zip(a.pieces, b.pieces, strict=True))
+    finer = link_pieces([asset], DecomposeConfig(threshold=0.03), jobs=1)
+    assert not any(lp.cached for lp in finer), "other settings are another cache entry"
+
+
+def test_artefacts_round_trip(tmp_path: Path):
+    cube = trimesh.creation.box()
+    hull = Hull(np.asarray(cube.vertices), np.asarray(cube.faces))
+    item = ObjectPieces("7", ["a", "b"], [hull, hull, hull], np.array([0, 0, 1]), np.random.rand(5, 3),
+                        np.array([0, 0, 1, 1, 1]), np.array(["blade", "", "handle", "handle", "x"]))
+    write_object_pieces(tmp_path, item)
+    back = read_object_pieces(tmp_path, "7")
+    assert back.links == ["a", "b"] and len(back.link_pieces("a")) == 2 and len(back.link_pieces("b")) == 1
+    assert np.array_equal(back.samples, item.samples) and list(back.sample_labels) == list(item.sample_labels)
+    mirror = np.diag([-1.0, 1, 1, 1])
+    mirror[0, 3] = 1.0  # reflection about x = 0.5
+    pair = PairCorrespondence("7", "8", np.array([0, 2]), [np.array([1, 4]), np.array([0])], np.array([2, 0]),
+                              np.stack([mirror, np.eye(4)]))
+    write_correspondence(tmp_path, pair)
+    again = read_correspondence(tmp_path, "7", "8")
+    assert [list(i) for i in again.indices] == [[1, 4], [0]] and list(again.primary) == [2, 0]
+    samples = np.array([[0.0, 0, 0], [0.2, 1, 2], [0, 0, 0], [0, 0, 0], [0.9, 0, 0]])
+    assert np.allclose(again.counterpart(samples, 0), [[0.8, 1, 2], [0.1, 0, 0]])
+
+
+def _l_shape(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Points of an L (long arm along +x, short arm along +y), labelled 0 (long) and 1 (short)."""
+    long_arm = np.column_stack([rng.uniform(0, 1, n), rng.uniform(0, 0.1, n), rng.uniform(0, 0.1, n)])
+    short_arm = np.column_stack([rng.uniform(0, 0.1, n // 2), rng.uniform(0.1, 0.5, n // 2),
+                                 rng.uniform(0, 0.1, n // 2)])
+    return np.concatenate([long_arm, short_arm]), np.repeat([0, 1], [n, n // 2])
+
+
+def test_transfer_follows_the_shape_through_a_mirror_and_a_stretch():
+    rng = np.random.default_rng(3)
+    ref, ref_label = _l_shape(rng, 2000)
+    other, other_label = _l_shape(rng, 1500)
+    other = other * [-1.7, 1.2, 0.8]  # mirrored in x, stretched: a different object of the category
+    ref_n, other_n = Box.around(ref).normalise(ref), Box.around(other).normalise(other)
+    mirror = best_mirror(ref_n, other_n)
+    assert list(mirror) == [-1, 1, 1]
+    result = transfer(ref_n, ref_label, 2, other_n * mirror)
+    for m in (0, 1):
+        assert (other_label[result.indices[m]] == m).mean() > 0.95
+    assert not result.flagged
+
+
+def test_transfer_tops_up_a_piece_with_no_counterpart():
+    rng = np.random.default_rng(0)
+    ref = rng.uniform(-1, 1, (500, 3))
+    labels = (ref[:, 0] > 0.95).astype(np.int64)  # a sliver piece
+    target = rng.uniform(-1, 1, (400, 3)) * [0.6, 1, 1]  # nothing near the sliver
+    result = transfer(ref, labels, 2, target, min_points=16)
+    assert result.primary[1] == 0 and result.flagged == [1]
+    assert len(result.indices[1]) == 16 and (target[result.indices[1], 0] > 0.4).all()
+
+
+def test_own_piece_and_labels():
+    cube = trimesh.creation.box(bounds=[[0, 0, 0], [1, 1, 1]])
+    left = Hull(np.asarray(cube.vertices), np.asarray(cube.faces))
+    right = Hull(np.asarray(cube.vertices) + np.array([1.0, 0.0, 0.0]), np.asarray(cube.faces))
+    points = np.array([[0.0, 0.5, 0.5], [2.0, 0.5, 0.5], [0.5, 0.0, 0.5]])
+    assert list(own_piece(points, [left, right])) == [0, 1, 0]
+    assert part_label("blade-5") == "blade" and part_label("other_leaf-16.2") == "other_leaf"
+    assert majority(np.array(["a", "", "b", "b"]), np.array([0, 1, 2, 3])) == "b"
+    assert majority(np.array(["", ""]), np.array([0, 1])) is None

@@ -1,0 +1,156 @@
+"""Cages, mean value coordinates, the coefficient solver and the basis network."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from artiaug.deform.cage import fit_cage, template, winding_numbers
+from artiaug.deform.corpus import SHAPES, make_corpus
+from artiaug.deform.fit import chamfer, count_inverted, deform, prepare_piece, solve_coefficients
+from artiaug.deform.mvc import mean_value_coordinates, mean_value_coordinates_torch
+from artiaug.deform.network import BasisNetwork, NetworkConfig, load_checkpoint, save_checkpoint, select_device
+from artiaug.deform.train import TrainConfig, mean_fit, prepare_pairs, train
+from artiaug.errors import ArtiaugError
+from artiaug.simready import Hull, convex_hull
+
+
+def _cage() -> tuple[np.ndarray, np.ndarray]:
+    vertices, faces = template()
+    return vertices * np.array([0.3, 0.2, 0.05]) + np.array([1.0, -2.0, 0.5]), faces
+
+
+def test_template_is_the_42_vertex_icosphere():
+    vertices, faces = template()
+    assert vertices.shape == (42, 3) and faces.shape == (80, 3)
+    assert trimesh.Trimesh(vertices, faces, process=False).volume > 0
+
+
+def test_mvc_rows_sum_to_one_and_reproduce_points():
+    vertices, faces = _cage()
+    rng = np.random.default_rng(0)
+    inside = vertices.mean(0) + rng.uniform(-0.5, 0.5, (3000, 3)) * np.array([0.3, 0.2, 0.05])
+    inside = inside[winding_numbers(inside, vertices, faces) > 0.5]
+    w = mean_value_coordinates(inside, vertices, faces)
+    assert np.abs(w.sum(1) - 1).max() < 1e-12
+    assert np.abs(w @ vertices - inside).max() < 1e-9
+    assert w.min() > -1e-12, "non-negative inside a convex cage"
+
+
+def test_mvc_is_stable_near_faces_and_vertices():
+    vertices, faces = _cage()
+    centre = vertices.mean(0)
+    tri = vertices[faces[7]]
+    on_face = tri.mean(0)
+    points = [on_face, vertices[3], (tri[0] + tri[1]) / 2]
+    for eps in (1e-4, 1e-7, 1e-10):
+        points += [on_face + eps * (centre - on_face), vertices[3] + eps * (centre - vertices[3])]
+    points = np.array(points)
+    w = mean_value_coordinates(points, vertices, faces)
+    assert np.isfinite(w).all() and np.abs(w.sum(1) - 1).max() < 1e-12
+    assert np.abs(w @ vertices - points).max() < 1e-8
+    assert np.allclose(w[1], np.eye(42)[3])
+
+
+def test_mvc_moving_one_cage_vertex_moves_nearby_points_smoothly():
+    vertices, faces = _cage()
+    t = np.linspace(0.1, 0.95, 40)[:, None]
+    line = vertices[5] * t + vertices.mean(0) * (1 - t)
+    w = mean_value_coordinates(line, vertices, faces)
+    moved = vertices.copy()
+    moved[5] += np.array([0.0, 0.0, 0.01])
+    shift = (w @ moved - line)[:, 2]
+    assert (np.diff(shift) > 0).all(), "points nearer the moved vertex move more"
+    assert np.abs(np.diff(shift, 2)).max() < 0.1 * shift.max(), "and without jumps"
+
+
+def test_mvc_torch_matches_numpy_and_has_gradients():
+    vertices, faces = _cage()
+    rng = np.random.default_rng(1)
+    pts = vertices.mean(0) + rng.uniform(-0.6, 0.6, (2, 200, 3)) * np.array([0.3, 0.2, 0.05])
+    cages = np.stack([vertices, vertices * 1.1])  # the second one shifted: many points fall outside it
+    t_cages = torch.tensor(cages, requires_grad=True)
+    w = mean_value_coordinates_torch(torch.tensor(pts), t_cages, torch.tensor(faces))
+    for b in range(2):
+        assert np.abs(w[b].detach().numpy() - mean_value_coordinates(pts[b], cages[b], faces)).max() < 1e-10
+        assert np.abs(w[b].detach().numpy() @ cages[b] - pts[b]).max() < 1e-9, "linear precision outside too"
+    (w @ t_cages).square().sum().backward()
+    assert torch.isfinite(t_cages.grad).all() and t_cages.grad.abs().sum() > 0
+
+
+@pytest.mark.parametrize("kind", sorted(SHAPES))
+def test_cage_encloses_corpus_pieces(kind: str):
+    rng = np.random.default_rng(0)
+    for pair in make_corpus(30, seed=3):
+        if pair.kind == kind:
+            cage = fit_cage(pair.source)
+            assert (winding_numbers(pair.source.vertices, cage.vertices, cage.faces) > 0.5).all()
+    flat = convex_hull(rng.uniform(0, 1, (50, 3)) * [0.3, 0.2, 0.0], 1e-4)  # a 0.1 mm thin slab
+    cage = fit_cage(flat)
+    assert (winding_numbers(flat.vertices, cage.vertices, cage.faces) > 0.5).all()
+
+
+def test_solver_recovers_a_deformation_in_the_span_of_the_bases():
+    rng = np.random.default_rng(0)
+    hull = convex_hull(rng.uniform(-1, 1, (200, 3)) * [0.5, 0.2, 0.1], 0.0)
+    piece = prepare_piece(hull, 2048, rng)
+    bases = rng.normal(0, 0.05, (16, 42, 3))
+    truth = rng.normal(0, 0.5, 16)
+    target = deform(piece, bases, truth)
+    z = solve_coefficients(piece.points, piece.weights, bases, target, rounds=10, regularisation=1e-8)
+    assert chamfer(deform(piece, bases, z), target) < 1e-3 * chamfer(piece.points, target)
+
+
+def test_solver_stays_bounded_with_degenerate_bases():
+    rng = np.random.default_rng(0)
+    piece = prepare_piece(convex_hull(rng.uniform(-1, 1, (100, 3)), 0.0), 512, rng)
+    bases = np.zeros((16, 42, 3))
+    bases[0] = 1e-9  # one nearly-zero translation, the rest nothing
+    z = solve_coefficients(piece.points, piece.weights, bases, piece.points + 0.3)
+    assert np.isfinite(z).all() and np.abs(z).max() < 1e9
+
+
+def test_count_inverted():
+    box = trimesh.creation.box()
+    v, f = np.asarray(box.vertices), np.asarray(box.faces)
+    assert count_inverted(v, v * [1.5, 1, 0.5], f) == 0
+    folded = v.copy()
+    folded[7] = [-0.4, -0.4, -0.4]  # one corner pushed through the box
+    around = int((f == 7).any(axis=1).sum())
+    assert 0 < count_inverted(v, folded, f) <= around
+    assert count_inverted(v, v * [1, 1, 0], f) == 8, "the faces that are not along z collapse"
+
+
+def test_network_shapes_and_checkpoint(tmp_path: Path):
+    net = BasisNetwork(NetworkConfig())
+    out = net(torch.zeros(2, 4096, 3), torch.zeros(2, 42, 3))
+    assert out.shape == (2, 16, 42, 3)
+    save_checkpoint(tmp_path / "w.pt", net, {"seed": 0})
+    again, record = load_checkpoint(tmp_path / "w.pt")
+    assert record == {"seed": 0}
+    assert all(torch.equal(a, b) for a, b in zip(net.state_dict().values(), again.state_dict().values(), strict=True))
+    (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ArtiaugError, match="artiaug pretrain"):
+        load_checkpoint(tmp_path / "bad.pt")
+    assert select_device("auto").type in ("cpu", "cuda")
+
+
+def test_training_lowers_the_fitted_chamfer():
+    pairs = prepare_pairs([(p.source, p.target) for p in make_corpus(16, seed=5)], 512, seed=0)
+    net = BasisNetwork(NetworkConfig(points=512))
+    config = TrainConfig(epochs=12, batch=8, lr=1e-3, loss_points=256)
+    untouched = np.mean([chamfer(p.piece.points, p.target) for p in pairs])
+    before = mean_fit(net, pairs, torch.device("cpu"), config)
+    history = train(net, pairs, config, torch.device("cpu"))
+    assert len(history.chamfer) == 12 and history.chamfer[-1] < history.chamfer[0]
+    after = mean_fit(net, pairs, torch.device("cpu"), config)
+    assert after < before < 0.5 * untouched
+
+
+def test_corpus_is_deterministic():
+    a, b = make_corpus(3, seed=9), make_corpus(3, seed=9)
+    for x, y in zip(a, b, strict=True):
+        assert x.kind == y.kind and np.array_equal(x.target, y.target)
+        assert isinstance(x.source, Hull)
