@@ -9,7 +9,7 @@ import trimesh
 
 from artiaug.deform.cage import fit_cage, template, winding_numbers
 from artiaug.deform.corpus import SHAPES, make_corpus
-from artiaug.deform.fit import chamfer, count_inverted, deform, prepare_piece, solve_coefficients
+from artiaug.deform.fit import chamfer, count_inverted, deform, fit_coefficients, prepare_piece, solve_coefficients
 from artiaug.deform.mvc import mean_value_coordinates, mean_value_coordinates_torch
 from artiaug.deform.network import BasisNetwork, NetworkConfig, load_checkpoint, save_checkpoint, select_device
 from artiaug.deform.train import TrainConfig, mean_fit, prepare_pairs, train
@@ -110,6 +110,21 @@ def test_solver_stays_bounded_with_degenerate_bases():
     bases[0] = 1e-9  # one nearly-zero translation, the rest nothing
     z = solve_coefficients(piece.points, piece.weights, bases, piece.points + 0.3)
     assert np.isfinite(z).all() and np.abs(z).max() < 1e9
+
+
+def test_fitted_coefficients_never_invert_the_piece():
+    rng = np.random.default_rng(2)
+    wedge = np.array([[-1.0, -1, -1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1], [-0.8, 0.9, 0.9]])
+    piece = prepare_piece(convex_hull(wedge, 0.0), 1024, rng)
+    bases = np.zeros((16, 42, 3))
+    bases[0, :, 0] = -2 * piece.cage[:, 0]  # z = 1 mirrors the cage in x: every triangle flips
+    mirrored = piece.points * [-1, 1, 1]
+    free = solve_coefficients(piece.points, piece.weights, bases, mirrored, rounds=20, regularisation=1e-9)
+    moved = piece.hull.vertices + piece.hull_weights @ np.einsum("k,kvd->vd", free, bases)
+    assert count_inverted(piece.hull.vertices, moved, piece.hull.faces) > 0
+    z = fit_coefficients(piece, bases, mirrored, rounds=20, regularisation=1e-9)
+    moved = piece.hull.vertices + piece.hull_weights @ np.einsum("k,kvd->vd", z, bases)
+    assert count_inverted(piece.hull.vertices, moved, piece.hull.faces) == 0
 
 
 def test_count_inverted():

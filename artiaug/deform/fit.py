@@ -32,6 +32,8 @@ class PreparedPiece:
         cage: (42, 3) cage vertices, normalised.
         weights: (N, 42) mean value coordinates of ``points`` in the cage.
         faces: (80, 3) cage faces.
+        hull: the piece's own triangles, normalised, and ``hull_weights`` (V, 42)
+            the coordinates of its vertices, to check a deformation keeps them oriented.
     """
 
     frame: Frame
@@ -39,6 +41,8 @@ class PreparedPiece:
     cage: np.ndarray
     weights: np.ndarray
     faces: np.ndarray
+    hull: Hull
+    hull_weights: np.ndarray
 
 
 def prepare_piece(piece: Hull, count: int, rng: np.random.Generator) -> PreparedPiece:
@@ -48,7 +52,7 @@ def prepare_piece(piece: Hull, count: int, rng: np.random.Generator) -> Prepared
     cage = fit_cage(unit)
     points, _ = sample_surface(unit.vertices, unit.faces, count, rng)
     return PreparedPiece(frame, points, cage.vertices, mean_value_coordinates(points, cage.vertices, cage.faces),
-                         cage.faces)
+                         cage.faces, unit, mean_value_coordinates(unit.vertices, cage.vertices, cage.faces))
 
 
 def displacement_basis(weights: np.ndarray, bases: np.ndarray) -> np.ndarray:
@@ -84,6 +88,25 @@ def solve_coefficients(points: np.ndarray, weights: np.ndarray, bases: np.ndarra
         ridge = regularisation * max(float(np.trace(normal)) / k, 1e-12)
         z = np.linalg.solve(normal + ridge * np.eye(k), rows.T @ rhs)
     return z
+
+
+def fit_coefficients(piece: PreparedPiece, bases: np.ndarray, target: np.ndarray, rounds: int = 6,
+                     regularisation: float = 1e-3, points: int | None = None, tries: int = 6) -> np.ndarray:
+    """(K,) coefficients deforming ``piece`` onto normalised ``target`` without inverting its triangles.
+
+    :func:`solve_coefficients` on the first ``points`` samples (all by default);
+    while the result flips or collapses a triangle of the piece, the ridge
+    weight grows tenfold (up to ``tries`` times), pulling z towards no
+    deformation, which inverts nothing.
+    """
+    n = points or len(piece.points)
+    for _ in range(tries):
+        z = solve_coefficients(piece.points[:n], piece.weights[:n], bases, target, rounds, regularisation)
+        moved = piece.hull.vertices + piece.hull_weights @ np.einsum("k,kvd->vd", z, bases)
+        if count_inverted(piece.hull.vertices, moved, piece.hull.faces) == 0:
+            return z
+        regularisation *= 10
+    return np.zeros(bases.shape[0])
 
 
 def deform(piece: PreparedPiece, bases: np.ndarray, z: np.ndarray, points: np.ndarray | None = None,

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from artiaug.deform.fit import PreparedPiece, chamfer, prepare_piece, solve_coefficients
+from artiaug.deform.fit import PreparedPiece, chamfer, fit_coefficients, prepare_piece
 from artiaug.deform.network import BasisNetwork
 from artiaug.simready import Hull
 
@@ -34,7 +34,7 @@ class TrainConfig:
         lr: Adam learning rate, halved every ``halve_every`` epochs.
         orthogonality, sparsity: weights of L_orth and L_sp.
         loss_points: points of each piece and target used in the Chamfer loss.
-        solver_rounds, regularisation: see :func:`~artiaug.deform.fit.solve_coefficients`.
+        solver_rounds, regularisation: see :func:`~artiaug.deform.fit.fit_coefficients`.
         seed: every random choice (sampling, batches, initial weights).
     """
 
@@ -103,8 +103,8 @@ def solve_all(network: BasisNetwork, pairs: list[TrainingPair], device: torch.de
     """(P, K) coefficients of every pair for the network's current bases."""
     bases = predict_bases(network, [p.piece for p in pairs], device)
     n = config.loss_points  # the samples are in random order: the first n are a random subset
-    return np.stack([solve_coefficients(p.piece.points[:n], p.piece.weights[:n], b, p.target, config.solver_rounds,
-                                         config.regularisation) for p, b in zip(pairs, bases, strict=True)])
+    return np.stack([fit_coefficients(p.piece, b, p.target, config.solver_rounds, config.regularisation, n)
+                     for p, b in zip(pairs, bases, strict=True)])
 
 
 def mean_fit(network: BasisNetwork, pairs: list[TrainingPair], device: torch.device, config: TrainConfig) -> float:
@@ -113,8 +113,7 @@ def mean_fit(network: BasisNetwork, pairs: list[TrainingPair], device: torch.dev
     n = config.loss_points
     out = []
     for p, b in zip(pairs, bases, strict=True):
-        z = solve_coefficients(p.piece.points[:n], p.piece.weights[:n], b, p.target, config.solver_rounds,
-                               config.regularisation)
+        z = fit_coefficients(p.piece, b, p.target, config.solver_rounds, config.regularisation, n)
         out.append(chamfer(p.piece.points + p.piece.weights @ np.einsum("k,kvd->vd", z, b), p.target))
     return float(np.mean(out)) if out else 0.0
 

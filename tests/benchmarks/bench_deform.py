@@ -9,8 +9,9 @@ target's bounding-box diagonal). Variants:
 (a) no deformation; (b) one cage per link (the link's hull, no hierarchy),
 fine-tuned bases; (c) bases from a network trained from scratch on the
 category only; (d) pre-trained bases, not fine-tuned; (e) pre-trained and
-fine-tuned. Also the inverted or collapsed piece triangles of each variant and
-the fine-tuning time. Pieces come from the user's piece cache.
+fine-tuned. Coefficients are fitted without inverting a piece triangle (see
+:func:`~artiaug.deform.fit.fit_coefficients`); the inverted or collapsed piece
+triangles of each variant are counted all the same, with the fine-tuning time. Pieces come from the user's piece cache.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import numpy as np
 import torch
 
 from artiaug.decompose.correspond import own_piece
-from artiaug.deform.fit import chamfer, count_inverted, prepare_piece, solve_coefficients
+from artiaug.deform.fit import chamfer, count_inverted, fit_coefficients, prepare_piece
 from artiaug.deform.mvc import mean_value_coordinates
 from artiaug.deform.network import BasisNetwork, NetworkConfig, load_checkpoint
 from artiaug.deform.train import TrainConfig, predict_bases, prepare_pairs, train
@@ -85,12 +86,10 @@ def _piece_variant(source: Source, parts: list[np.ndarray], network: BasisNetwor
     bases = predict_bases(network, source.pieces, torch.device("cpu"))
     offsets, inverted = [], 0
     for piece, b, target in zip(source.pieces, bases, parts, strict=True):
-        z = solve_coefficients(piece.points, piece.weights, b, piece.frame.to_unit(target))
-        offset = np.einsum("k,kvd->vd", z, b)
+        offset = np.einsum("k,kvd->vd", fit_coefficients(piece, b, piece.frame.to_unit(target)), b)
         offsets.append(offset)
-        hull_unit = piece.frame.to_unit(source.item.pieces[len(offsets) - 1].vertices)
-        w = mean_value_coordinates(hull_unit, piece.cage, piece.faces)
-        inverted += count_inverted(hull_unit, hull_unit + w @ offset, source.item.pieces[len(offsets) - 1].faces)
+        hull = piece.hull
+        inverted += count_inverted(hull.vertices, hull.vertices + piece.hull_weights @ offset, hull.faces)
     return source.deformed_object(offsets), inverted
 
 
@@ -106,13 +105,11 @@ def _link_variant(source: Source, parts: list[np.ndarray], network: BasisNetwork
         piece = prepare_piece(hull, 4096, rng)
         [b] = predict_bases(network, [piece], torch.device("cpu"))
         target = np.concatenate([parts[i] for i in ids])
-        z = solve_coefficients(piece.points, piece.weights, b, piece.frame.to_unit(target))
-        offset = np.einsum("k,kvd->vd", z, b)
+        offset = np.einsum("k,kvd->vd", fit_coefficients(piece, b, piece.frame.to_unit(target)), b)
         w = mean_value_coordinates(piece.frame.to_unit(out[sel]), piece.cage, piece.faces)
         out[sel] = piece.frame.to_metres(piece.frame.to_unit(out[sel]) + w @ offset)
-        unit = piece.frame.to_unit(hull.vertices)
-        wh = mean_value_coordinates(unit, piece.cage, piece.faces)
-        inverted += count_inverted(unit, unit + wh @ offset, hull.faces)
+        inverted += count_inverted(piece.hull.vertices, piece.hull.vertices + piece.hull_weights @ offset,
+                                   piece.hull.faces)
     return out, inverted
 
 
