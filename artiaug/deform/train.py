@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from artiaug.deform.fit import PreparedPiece, chamfer, fit_coefficients, prepare_piece
+from artiaug.deform.fit import PreparedPiece, chamfer, deform, fit_coefficients, prepare_piece
 from artiaug.deform.network import BasisNetwork
 from artiaug.simready import Hull
 
@@ -98,23 +98,26 @@ def predict_bases(network: BasisNetwork, pieces: list[PreparedPiece], device: to
     return np.concatenate(out) if out else np.zeros((0, network.config.bases, 42, 3))
 
 
+def _fit(network: BasisNetwork, pairs: list[TrainingPair], device: torch.device,
+         config: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(P, K, 42, 3) bases and (P, K) fitted coefficients of every pair."""
+    bases = predict_bases(network, [p.piece for p in pairs], device)
+    n = config.loss_points  # the samples are in random order: the first n are a random subset
+    z = [fit_coefficients(p.piece, b, p.target, config.solver_rounds, config.regularisation, n)
+         for p, b in zip(pairs, bases, strict=True)]
+    return bases, np.stack(z) if z else np.zeros((0, network.config.bases))
+
+
 def solve_all(network: BasisNetwork, pairs: list[TrainingPair], device: torch.device,
               config: TrainConfig) -> np.ndarray:
     """(P, K) coefficients of every pair for the network's current bases."""
-    bases = predict_bases(network, [p.piece for p in pairs], device)
-    n = config.loss_points  # the samples are in random order: the first n are a random subset
-    return np.stack([fit_coefficients(p.piece, b, p.target, config.solver_rounds, config.regularisation, n)
-                     for p, b in zip(pairs, bases, strict=True)])
+    return _fit(network, pairs, device, config)[1]
 
 
 def mean_fit(network: BasisNetwork, pairs: list[TrainingPair], device: torch.device, config: TrainConfig) -> float:
     """Mean squared Chamfer distance of every pair after its coefficients are solved (normalised units)."""
-    bases = predict_bases(network, [p.piece for p in pairs], device)
-    n = config.loss_points
-    out = []
-    for p, b in zip(pairs, bases, strict=True):
-        z = fit_coefficients(p.piece, b, p.target, config.solver_rounds, config.regularisation, n)
-        out.append(chamfer(p.piece.points + p.piece.weights @ np.einsum("k,kvd->vd", z, b), p.target))
+    bases, z = _fit(network, pairs, device, config)
+    out = [chamfer(deform(p.piece, b, zi), p.target) for p, b, zi in zip(pairs, bases, z, strict=True)]
     return float(np.mean(out)) if out else 0.0
 
 
