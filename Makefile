@@ -4,8 +4,10 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 CATEGORY ?= Scissors
 SHARED ?= ../shared/partnet_mobility/dataset
+DATA ?=
+OUT ?= out/$(CATEGORY)
 
-.PHONY: venv test test-all lint bench demo pretrain clean
+.PHONY: venv test test-all lint bench augment demo pretrain clean
 
 $(BIN)/artiaug: pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -29,6 +31,15 @@ bench: venv
 	$(BIN)/python tests/benchmarks/bench_foundation.py --data $(SHARED) --out tests/benchmarks/results/foundation.json
 	$(BIN)/python tests/benchmarks/bench_decompose.py --data $(SHARED) --out tests/benchmarks/results/decompose.json
 	$(BIN)/python tests/benchmarks/bench_deform.py --data $(SHARED) --out tests/benchmarks/results/deform.json
+	$(BIN)/python tests/benchmarks/bench_augment.py --data $(SHARED) --out tests/benchmarks/results/augment.json
+	for c in Laptop Bucket; do \
+	  $(BIN)/artiaug evaluate $(SHARED) --category $$c --per-shape 10 --out work/evaluate/$$c --work work/evaluate/work-$$c && \
+	  cp work/evaluate/$$c/evaluation.json tests/benchmarks/results/evaluate-$$c.json && \
+	  cp work/evaluate/$$c/$$c.md tests/benchmarks/results/evaluate-$$c.md; \
+	done
+
+augment: venv
+	$(BIN)/artiaug augment $(DATA) --category $(CATEGORY) --out $(OUT)
 
 demo: venv
 	$(BIN)/artiaug demo-data work/demo/$(CATEGORY) --category $(CATEGORY) --force

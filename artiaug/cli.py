@@ -15,6 +15,7 @@ from functools import wraps
 from pathlib import Path
 from typing import Annotated, Any
 
+import numpy as np
 import typer
 from rich.console import Console
 from rich.logging import RichHandler
@@ -35,6 +36,7 @@ console = Console(stderr=True)
 def main(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Show debug logging.")] = False) -> None:
     logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO, format="%(message)s",
                         handlers=[RichHandler(console=console, show_path=False, show_time=False)], force=True)
+    logging.getLogger("OpenGL").setLevel(logging.WARNING)
 
 
 def _command(fn: Callable[..., Any]) -> Callable[..., Any]:
@@ -282,3 +284,188 @@ def demo_data(
     with _progress("demo-data", count) as step:
         written = pipeline.demo_data(out, category, count, seed, force=force, progress=step)
     console.print(f"wrote {len(written)} {category} objects under {out}")
+
+
+@contextmanager
+def _stages() -> Iterator[Callable[[str, int | None], Callable[[str], None]]]:
+    """One progress bar per stage, kept on screen when the stage is done."""
+    with Progress(TextColumn("{task.description:<10} [bold]{task.fields[item]}"), BarColumn(), MofNCompleteColumn(),
+                  TimeElapsedColumn(), console=console) as bar:
+        current: list[Any] = []
+
+        def start(stage: str, total: int | None) -> Callable[[str], None]:
+            if current:
+                bar.update(current[-1], completed=bar.tasks[-1].total or 1, total=bar.tasks[-1].total or 1, item="")
+            task = bar.add_task(stage, total=total, item="")
+            current.append(task)
+
+            def step(item: str) -> None:
+                bar.update(task, item=item)
+                bar.advance(task)
+
+            return step
+
+        yield start
+        if current:
+            bar.update(current[-1], completed=bar.tasks[-1].total or 1, total=bar.tasks[-1].total or 1, item="")
+
+
+def _members(work: Path) -> list[str]:
+    """The training shots of a work folder: those ``train`` fine-tuned on, else the largest group."""
+    from artiaug.generate import split
+    from artiaug.io.workfolder import read_json
+    from artiaug.learning import TRAIN_FILE
+
+    if (work / TRAIN_FILE).is_file() and read_json(work / TRAIN_FILE).get("members"):
+        return list(read_json(work / TRAIN_FILE)["members"])
+    return split(pipeline.read_ingest(work), 10**6)[0]
+
+
+@app.command()
+@_command
+def sync(
+    work: Annotated[Path | None, typer.Option(help="Work folder [default: work/<Category>].")] = None,
+    category: Annotated[str | None, typer.Option(help="Category, to find work/<Category>.")] = None,
+    settings: Annotated[Path | None, typer.Option(help="Settings file [default: pipelines/<category>.toml].")] = None,
+    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    device: Annotated[str, typer.Option(help="auto (a GPU when present), cpu or cuda.")] = "auto",
+) -> None:
+    """Per-piece coefficients towards every shot, synchronized into global codes, and their Gaussian mixture."""
+    from artiaug.generate import SYNC_FILE
+    from artiaug.generate import sync as run
+    from artiaug.settings import load_settings
+
+    work = _work(work, category)
+    members = _members(work)
+    config = load_settings(pipeline.read_ingest(work)["category"], settings).sync
+    with _progress("sync", len(members)) as step:
+        records = run(work, members, config, seed=seed, device=device, progress=step)
+    table = Table(title=f"synchronized {len(records)} references")
+    for col in ("reference", "pieces", "code size", "rounds", "converged", "residual mean / max (m)"):
+        table.add_column(col)
+    for r in records:
+        table.add_row(r.reference, str(r.pieces), str(r.code_dim), str(r.rounds), "yes" if r.converged else "no",
+                      f"{r.residual_mean:.2e} / {r.residual_max:.2e}")
+    console.print(table)
+    console.print(f"wrote {work / SYNC_FILE}")
+
+
+def _sample_table(title: str, records: list) -> None:
+    table = Table(title=title)
+    for col in ("reference", "attempted", "passed", "rejected", "redrawn", "compose+export s", "validate s"):
+        table.add_column(col)
+    for ref in dict.fromkeys(r.reference for r in records):
+        mine = [r for r in records if r.reference == ref]
+        table.add_row(ref, str(len(mine)), str(sum(r.passed for r in mine)), str(sum(not r.passed for r in mine)),
+                      str(sum(r.redraws > 0 for r in mine)),
+                      f"{np.median([r.seconds_compose + r.seconds_export for r in mine]):.2f}",
+                      f"{np.median([r.seconds_validate for r in mine]):.2f}")
+    console.print(table)
+
+
+@app.command()
+@_command
+def sample(
+    work: Annotated[Path | None, typer.Option(help="Work folder [default: work/<Category>].")] = None,
+    category: Annotated[str | None, typer.Option(help="Category, to find work/<Category>.")] = None,
+    out: Annotated[Path | None, typer.Option(help="Output folder [default: out/<Category>].")] = None,
+    per_shape: Annotated[int | None, typer.Option(min=1, help="Samples per reference [default: settings].")] = None,
+    seed: Annotated[int | None, typer.Option(help="Random seed [default: settings].")] = None,
+    mode: Annotated[str, typer.Option(help="synchronized, independent (per-piece codes) or scaling (baseline).")]
+    = "synchronized",
+    settings: Annotated[Path | None, typer.Option(help="Settings file [default: pipelines/<category>.toml].")] = None,
+) -> None:
+    """Draw codes, deform every reference, export and validate each sample (failures go to rejected/)."""
+    from artiaug.generate import REPORT_FILE
+    from artiaug.generate import sample as run
+    from artiaug.io.workfolder import read_json
+    from artiaug.settings import load_settings
+
+    work = _work(work, category)
+    ingested = pipeline.read_ingest(work)
+    resolved = load_settings(ingested["category"], settings, per_shape=per_shape, seed=seed)
+    members = _members(work) if mode == "scaling" else read_json(work / "sync.json")["members"]
+    folders = {r["object_id"]: Path(r["folder"]) for r in ingested["objects"]}
+    out = out or Path("out") / ingested["category"]
+    with _progress("sample", len(members) * resolved.per_shape) as step:
+        records = run(work, {m: folders[m] for m in members}, out, resolved, mode, progress=step)
+    write_json(out / REPORT_FILE, {"settings": resolved, **read_json(out / REPORT_FILE)})
+    _sample_table(f"{sum(r.passed for r in records)}/{len(records)} samples pass", records)
+    console.print(f"wrote {out / REPORT_FILE}")
+
+
+@app.command()
+@_command
+def augment(
+    data: Annotated[Path | None, typer.Argument(help="PartNet-Mobility dataset/ folder [default: demo objects].")]
+    = None,
+    category: Annotated[str, typer.Option(help="Category (meta.json model_cat).")] = "Scissors",
+    out: Annotated[Path | None, typer.Option(help="Output folder [default: out/<Category>].")] = None,
+    work: Annotated[Path | None, typer.Option(help="Work folder [default: work/<Category>].")] = None,
+    shots: Annotated[int | None, typer.Option(min=2, help="Training objects [default: settings, 5].")] = None,
+    per_shape: Annotated[int | None, typer.Option(min=1, help="Samples per training object [default: 40].")] = None,
+    seed: Annotated[int | None, typer.Option(help="Random seed [default: 0].")] = None,
+    settings: Annotated[Path | None, typer.Option(help="Settings file [default: pipelines/<category>.toml].")] = None,
+    device: Annotated[str, typer.Option(help="auto (a GPU when present), cpu or cuda.")] = "auto",
+    force: Annotated[bool, typer.Option(help="Replace an output folder made with other settings.")] = False,
+) -> None:
+    """All stages: ingest, decompose, train, sync, sample (validated), contact sheets, report."""
+    from artiaug.generate import REPORT_FILE
+    from artiaug.generate import augment as run
+    from artiaug.settings import load_settings
+
+    resolved = load_settings(category, settings, shots=shots, per_shape=per_shape, seed=seed)
+    out = out or Path("out") / category
+    with _stages() as start:
+        bar: list[Callable[[str], None]] = []
+
+        def epochs(epoch: int, loss: float) -> None:
+            if not bar:
+                bar.append(start("train", resolved.train.epochs))
+            bar[0](f"chamfer {loss:.3g}")
+
+        summary = run(data, category, out, resolved, work=work, device=device, force=force, stages=start,
+                      epochs=epochs)
+    table = Table(title=f"{category}: {summary.passed} of {summary.attempted} samples pass "
+                        f"({summary.rejected} rejected)")
+    for col in ("stage", "seconds"):
+        table.add_column(col)
+    for stage, seconds in summary.stage_seconds.items():
+        table.add_row(stage, f"{seconds:.1f}")
+    console.print(table)
+    if summary.reasons:
+        console.print("rejected by: " + ", ".join(f"{k} {v}" for k, v in summary.reasons.items()))
+    console.print(f"shots {', '.join(summary.shots)}; samples in {out}, contact sheets in {out / 'contact_sheets'}; "
+                  f"wrote {out / REPORT_FILE}")
+
+
+@app.command()
+@_command
+def evaluate(
+    data: Annotated[Path, typer.Argument(help="PartNet-Mobility dataset/ folder.")],
+    category: Annotated[str, typer.Option(help="Category (meta.json model_cat).")],
+    out: Annotated[Path | None, typer.Option(help="Output folder [default: out/evaluate/<Category>].")] = None,
+    work: Annotated[Path | None, typer.Option(help="Work folder [default: work/<Category>].")] = None,
+    shots: Annotated[int | None, typer.Option(min=2, help="Training objects; the rest are the test set.")] = None,
+    per_shape: Annotated[int | None, typer.Option(min=1, help="Samples per training object.")] = None,
+    seeds: Annotated[str, typer.Option(help="Comma-separated seeds to average over.")] = "0,1,2",
+    methods: Annotated[str, typer.Option(help="Comma-separated: shots, scaling, independent, ours.")]
+    = "shots,scaling,independent,ours",
+    settings: Annotated[Path | None, typer.Option(help="Settings file [default: pipelines/<category>.toml].")] = None,
+    device: Annotated[str, typer.Option(help="auto (a GPU when present), cpu or cuda.")] = "auto",
+) -> None:
+    """MMD, COV, 1-NNA and JSD of our samples and the baselines against the held-out objects."""
+    from artiaug.evaluation import evaluate as run
+    from artiaug.settings import load_settings
+
+    resolved = load_settings(category, settings, shots=shots, per_shape=per_shape)
+    try:
+        seed_list = [int(s) for s in seeds.split(",") if s.strip()]
+    except ValueError:
+        raise ArtiaugError(f"seeds '{seeds}' are not integers", element="--seeds", fix="write e.g. 0,1,2") from None
+    out = out or Path("out") / "evaluate" / category
+    with _stages() as start:
+        result = run(data, category, out, resolved, work=work, seeds=seed_list,
+                     methods=tuple(m.strip() for m in methods.split(",") if m.strip()), device=device, stages=start)
+    console.print(result.table(), highlight=False)
+    console.print(f"{result.seconds:.0f} s; wrote {out / 'evaluation.json'} and {out / (category + '.md')}")

@@ -121,12 +121,12 @@ FINE_TUNE = TrainConfig(epochs=8, lr=3e-4)
 
 def fine_tune(work: Path, *, weights: Path | None = None, members: list[str] | None = None,
               config: TrainConfig = FINE_TUNE, max_pairs: int = 200, device: str = "auto",
-              out: Path | None = None, progress: Progress | None = None) -> dict:
+              out: Path | None = None, progress: Progress | None = None, provenance: dict | None = None) -> dict:
     """Fine-tune ``weights`` (default: the shipped pre-trained ones) on a work folder's pairs.
 
     At most ``max_pairs`` (piece, counterpart) pairs are used, drawn from
     ``config.seed``, which bounds the time on a laptop CPU. Writes ``bases.pt``
-    and ``train.json`` in the work folder (or ``out``).
+    and ``train.json`` in the work folder (or ``out``); ``provenance`` joins the record.
     """
     dev = select_device(device)
     network, source = load_checkpoint(weights or PRETRAINED, dev)
@@ -137,7 +137,7 @@ def fine_tune(work: Path, *, weights: Path | None = None, members: list[str] | N
     record = _record("train", config, network, history,
                      {"weights": str(weights or PRETRAINED), "pretrained_record": source.get("corpus"),
                       "pairs": len(prepared), "members": members, "fit_before": before,
-                      "fit_after": mean_fit(network, prepared, dev, config)})
+                      "fit_after": mean_fit(network, prepared, dev, config), **(provenance or {})})
     out = Path(out) if out else Path(work) / MODEL_FILE
     save_checkpoint(out, network.cpu(), record)
     write_json(out.with_name(TRAIN_FILE), record)

@@ -186,7 +186,7 @@ def link_pieces(assets: list[Asset], config: DecomposeConfig, jobs: int | None =
     return sorted(done, key=lambda lp: order[(lp.object_id, lp.link)])
 
 
-def _link_frames(asset: Asset, pieces: dict[str, list[Hull]]) -> dict[str, list[Hull]]:
+def pieces_in_link_frames(asset: Asset, pieces: dict[str, list[Hull]]) -> dict[str, list[Hull]]:
     """Pieces moved from the object frame at rest into each link's own frame."""
     frames = asset.link_transforms()
     return {name: [Hull(apply(invert(frames[name]), h.vertices), h.faces) for h in pieces.get(name, [])]
@@ -210,7 +210,7 @@ def convert(object_dir: Path, out: Path, *, config: SimReadyConfig | None = None
     if collision == "pieces":
         decompose_config = decompose_config or DecomposeConfig()
         found = link_pieces([asset], decompose_config, jobs)
-        collisions = _link_frames(asset, {lp.link: lp.pieces for lp in found})
+        collisions = pieces_in_link_frames(asset, {lp.link: lp.pieces for lp in found})
         provenance["decompose"] = asdict(decompose_config)
     sim = make_sim_ready(asset, config or SimReadyConfig(), collisions=collisions)
     return write_asset(sim, out, force=force, provenance=provenance)
@@ -370,18 +370,33 @@ def _up_to_date(work: Path, fingerprint: str, found: list[LinkPieces]) -> list[T
     return transfers if all(f.is_file() for f in files) else None
 
 
+def _restrict(groups: list[dict], members: set[str]) -> list[dict]:
+    """The groups with only ``members`` left in them (groups left empty dropped)."""
+    out = []
+    for g in groups:
+        kept = [m for m in g["members"] if m in members]
+        if kept:
+            out.append({**g, "members": kept, "reference": g["reference"] if g["reference"] in kept else kept[0],
+                        "matches": {m: g["matches"][m] for m in kept}})
+    return out
+
+
 def decompose(work: Path, config: DecomposeConfig | None = None, jobs: int | None = None,
-              progress: Progress | None = None) -> DecomposeSummary:
+              progress: Progress | None = None, members: list[str] | None = None) -> DecomposeSummary:
     """Convex pieces for every link of every ingested object, and their correspondence within each group.
 
     Reads ``ingest.json``; writes ``pieces/``, ``correspondence/`` and
-    ``decompose.json``. Pieces come from the cache where it has them, and a
-    work folder whose artefacts already match the objects and settings is left
-    as it is.
+    ``decompose.json``. ``members`` restricts the work to those objects (a
+    training split). Pieces come from the cache where it has them, and a work
+    folder whose artefacts already match the objects and settings is left as it is.
     """
     config = config or DecomposeConfig()
     work = Path(work)
     ingested = read_ingest(work)
+    if members is not None:
+        chosen = set(members)
+        ingested = {**ingested, "objects": [r for r in ingested["objects"] if r["object_id"] in chosen],
+                    "groups": _restrict(ingested["groups"], chosen)}
     assets = {rec["object_id"]: load_object(Path(rec["folder"])) for rec in ingested["objects"]}
     start = time.perf_counter()
     found = link_pieces(list(assets.values()), config, jobs, progress)

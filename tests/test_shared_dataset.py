@@ -127,3 +127,26 @@ def test_every_piece_of_the_61_objects_is_inside_its_cage(shared_dataset: Path):
         cage = fit_cage(piece)
         assert cage.vertices.shape == (42, 3) and cage.faces.shape == (80, 3)
         assert (winding_numbers(piece.vertices, cage.vertices, cage.faces) > 0.5).all()
+
+
+@pytest.mark.slow
+def test_shared_scissors_augment_makes_valid_textured_new_shapes(shared_dataset: Path, tmp_path: Path):
+    from dataclasses import replace
+
+    from artiaug.generate import augment
+    from artiaug.settings import TrainSettings, load_settings
+
+    settings = replace(load_settings("Scissors"), per_shape=5, train=TrainSettings(epochs=2, max_pairs=60))
+    summary = augment(shared_dataset, "Scissors", tmp_path / "out", settings, work=tmp_path / "work", device="cpu")
+    assert summary.shots == ["10449", "10495", "11080", "11100"] and summary.attempted == 20
+    assert summary.passed >= 10, summary.reasons
+    samples = json.loads((tmp_path / "out" / "report.json").read_text())["samples"]
+    for s in samples:
+        if s["passed"]:
+            folder = Path(s["path"])
+            assert list((folder / "images").glob("*")), "textures are exported"
+            reference = load_object(shared_dataset / s["reference"])
+            sample = load_object(folder)
+            assert sample.all_vertices().shape == reference.all_vertices().shape
+            moved = abs(sample.all_vertices() - reference.all_vertices()).max()
+            assert moved > 1e-3 * reference.bbox_diagonal(), "a new shape, not a copy"

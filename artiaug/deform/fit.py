@@ -129,3 +129,12 @@ def count_inverted(vertices: np.ndarray, moved: np.ndarray, faces: np.ndarray, t
     flipped = np.einsum("ij,ij->i", before, after) <= 0
     collapsed = area_after <= tolerance * max(area_before.mean(), 1e-300)
     return int((ok & (flipped | collapsed)).sum())
+
+
+def triangle_quality(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """(F,) twice the area over the squared longest edge: sqrt(3)/2 for an equilateral triangle,
+    near 0 for a sliver (whose normal flips under the slightest smooth deformation)."""
+    tri = vertices[faces]
+    doubled = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    longest = np.linalg.norm(tri[:, [1, 2, 0]] - tri, axis=2).max(axis=1)
+    return doubled / np.maximum(longest**2, 1e-300)

@@ -33,7 +33,8 @@ def cache_dir() -> Path:
     return Path(base) / "artiaug"
 
 
-def _save(path: Path, **arrays: np.ndarray) -> None:
+def save_npz(path: Path, **arrays: np.ndarray) -> None:
+    """Write ``arrays`` to ``path`` (.npz), atomically."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".npz", dir=path.parent)
     os.close(fd)
@@ -46,15 +47,16 @@ def _save(path: Path, **arrays: np.ndarray) -> None:
                            fix="check free space and permissions") from exc
 
 
-def _load(path: Path) -> dict[str, np.ndarray]:
+def load_npz(path: Path, stage: str = "decompose") -> dict[str, np.ndarray]:
+    """The arrays of an .npz artefact; a missing or broken one names the ``stage`` that writes it."""
     if not path.is_file():
-        raise ArtiaugError("artefact is missing", path=path, fix="run 'artiaug decompose' first")
+        raise ArtiaugError("artefact is missing", path=path, fix=f"run 'artiaug {stage}' first")
     try:
         with np.load(path, allow_pickle=False) as data:
             return {k: data[k] for k in data.files}
     except (OSError, ValueError) as exc:
         raise ArtiaugError(f"artefact is unreadable ({exc})", path=path,
-                           fix="delete it and rerun 'artiaug decompose'") from exc
+                           fix=f"delete it and rerun 'artiaug {stage}'") from exc
 
 
 def _pack(hulls: list[Hull]) -> dict[str, np.ndarray]:
@@ -79,14 +81,14 @@ def read_cached(key: str, root: Path | None = None) -> list[Hull] | None:
     if not path.is_file():
         return None
     try:
-        return _unpack(_load(path))
+        return _unpack(load_npz(path))
     except ArtiaugError:
         return None
 
 
 def write_cached(key: str, pieces: list[Hull], root: Path | None = None) -> None:
     """Store ``pieces`` under ``key``."""
-    _save((root or cache_dir()) / "pieces" / f"{key}.npz", **_pack(pieces))
+    save_npz((root or cache_dir()) / "pieces" / f"{key}.npz", **_pack(pieces))
 
 
 @dataclass
@@ -120,14 +122,14 @@ class ObjectPieces:
 def write_object_pieces(work: Path, item: ObjectPieces) -> Path:
     """Write ``pieces/<object_id>.npz`` under ``work``."""
     path = Path(work) / PIECES_DIR / f"{item.object_id}.npz"
-    _save(path, links=np.array(item.links, dtype=str), piece_link=item.piece_link, **_pack(item.pieces),
+    save_npz(path, links=np.array(item.links, dtype=str), piece_link=item.piece_link, **_pack(item.pieces),
           samples=item.samples, sample_link=item.sample_link, sample_labels=item.sample_labels.astype(str))
     return path
 
 
 def read_object_pieces(work: Path, object_id: str) -> ObjectPieces:
     """Read ``pieces/<object_id>.npz`` under ``work``."""
-    data = _load(Path(work) / PIECES_DIR / f"{object_id}.npz")
+    data = load_npz(Path(work) / PIECES_DIR / f"{object_id}.npz")
     return ObjectPieces(object_id, [str(n) for n in data["links"]], _unpack(data), data["piece_link"],
                         data["samples"], data["sample_link"], data["sample_labels"])
 
@@ -163,7 +165,7 @@ def write_correspondence(work: Path, item: PairCorrespondence) -> Path:
     """Write ``correspondence/<reference>/<other>.npz`` under ``work``."""
     sizes = [len(i) for i in item.indices]
     path = Path(work) / CORRESPONDENCE_DIR / item.reference / f"{item.other}.npz"
-    _save(path, pieces=item.pieces,
+    save_npz(path, pieces=item.pieces,
           indices=np.concatenate(item.indices) if item.indices else np.zeros(0, dtype=np.int64),
           offsets=np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64), primary=item.primary,
           transforms=item.transforms)
@@ -172,7 +174,7 @@ def write_correspondence(work: Path, item: PairCorrespondence) -> Path:
 
 def read_correspondence(work: Path, reference: str, other: str) -> PairCorrespondence:
     """Read ``correspondence/<reference>/<other>.npz`` under ``work``."""
-    data = _load(Path(work) / CORRESPONDENCE_DIR / reference / f"{other}.npz")
+    data = load_npz(Path(work) / CORRESPONDENCE_DIR / reference / f"{other}.npz")
     off = data["offsets"]
     return PairCorrespondence(reference, other, data["pieces"],
                               [data["indices"][off[i]:off[i + 1]] for i in range(len(off) - 1)], data["primary"],

@@ -18,6 +18,9 @@ class ValidateConfig:
             rest state (pieces that were not touching at rest count from zero);
             ``bodies`` only the deepest contact of each body pair, a looser check
             under which a new contact shallower than an old one goes unseen.
+        states: extra states of the other joints while one sweeps, as fractions of
+            their range (0 lower, 1 upper), each joint alone and all together; the
+            limits themselves are always checked.
     """
 
     steps: int = 64
@@ -25,8 +28,14 @@ class ValidateConfig:
     dynamics_steps: int = 300
     pybullet: bool = True
     contacts: str = "geoms"
+    states: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
+        if any(not 0.0 <= s <= 1.0 for s in self.states):
+            from artiaug.errors import ValidationError
+
+            raise ValidationError(f"articulation states {list(self.states)} are not fractions of the range",
+                                  element="states", fix="use values between 0 (lower limit) and 1 (upper limit)")
         if self.contacts not in ("geoms", "bodies"):
             from artiaug.errors import ValidationError
 

@@ -151,16 +151,21 @@ class _Baseline:
         return self.bodies[key] if pair[0] in touching and pair[1] in touching else 0.0
 
 
-def _contexts(joints: list[_Joint], swept: _Joint) -> list[tuple[str, dict[int, float]]]:
-    """States of the other joints for one sweep: at rest, each one alone at each limit, all at each limit."""
+def _contexts(joints: list[_Joint], swept: _Joint,
+              states: tuple[float, ...] = ()) -> list[tuple[str, dict[int, float]]]:
+    """States of the other joints for one sweep: at rest, each one alone at each limit (and at each of
+    ``states``, fractions of its range), all at each limit (and state)."""
     others = [j for j in joints if j is not swept and not j.continuous]
+    levels = [("lower", 0.0), ("upper", 1.0), *((f"{s:g}", s) for s in states if s not in (0.0, 1.0))]
+
+    def value(j: _Joint, s: float) -> float:
+        return j.lower + s * (j.upper - j.lower)
+
     contexts: list[tuple[str, dict[int, float]]] = [("rest", {})]
     for j in others:
-        contexts.append((f"{j.name}=lower", {j.qpos: j.lower}))
-        contexts.append((f"{j.name}=upper", {j.qpos: j.upper}))
+        contexts.extend((f"{j.name}={label}", {j.qpos: value(j, s)}) for label, s in levels)
     if len(others) > 1:
-        contexts.append(("others=lower", {j.qpos: j.lower for j in others}))
-        contexts.append(("others=upper", {j.qpos: j.upper for j in others}))
+        contexts.extend((f"others={label}", {j.qpos: value(j, s) for j in others}) for label, s in levels)
     return contexts
 
 
@@ -188,7 +193,7 @@ def sweep(model, config: ValidateConfig, report: AssetReport) -> None:
     worst: dict[tuple[int, int], Penetration] = {}
     overall: Penetration | None = None
     for j in joints:
-        for label, fixed in _contexts(joints, j):
+        for label, fixed in _contexts(joints, j, config.states):
             base = rest.copy()
             for adr, value in fixed.items():
                 base[adr] = value

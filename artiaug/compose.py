@@ -1,0 +1,286 @@
+"""Carrying a deformation of the convex pieces to a whole articulated object.
+
+A deformation is given per *part* (links welded by fixed joints, see
+:func:`artiaug.ingest.parts`) as a displacement of a fixed set of points of that
+part: its visual vertices, its convex-piece vertices and the frame origins of
+its links and of its child parts. :class:`Layout` fixes those points once per
+object; :func:`compose` turns displacements into a new :class:`Asset` and new
+convex pieces, with
+
+- visual meshes moved vertex by vertex (topology, UVs and materials kept;
+  normals recomputed per smoothing group),
+- every child part translated so that its joint pivot lands where the parent's
+  field takes it (parts stay attached; revolute axes keep their direction),
+- prismatic travel scaled with the child part's extent along its axis.
+
+:class:`PieceField` is the method's field: each piece's cage deformation,
+blended across the pieces of a part with a smooth partition of unity (no seams
+at piece borders). Pure computation; everything in the object frame at rest,
+metres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy import sparse
+
+from artiaug.asset import Asset, Link, SurfaceMesh, Visual
+from artiaug.decompose.convex import plane_equations, signed_distance_bound
+from artiaug.deform.mvc import mean_value_coordinates
+from artiaug.ingest import Part, parts
+from artiaug.simready import Hull, convex_hull
+
+
+@dataclass
+class PartPoints:
+    """The points of one part whose displacement defines the part's deformation.
+
+    Attributes:
+        part: the part (links, top link, joint).
+        points: (N, 3) float64, metres: visual vertices, then piece vertices, then link origins.
+        visual_rows: (link, visual index) -> slice of ``points``.
+        piece_rows: piece index -> slice of ``points``.
+        origin_rows: link name -> row of its frame origin (the part's links and its children's tops).
+    """
+
+    part: Part
+    points: np.ndarray
+    visual_rows: dict[tuple[str, int], slice]
+    piece_rows: dict[int, slice]
+    origin_rows: dict[str, int]
+
+
+@dataclass
+class Layout:
+    """An object, its convex pieces and the points of every part; see :func:`layout`.
+
+    Attributes:
+        asset: the object at rest.
+        pieces: convex pieces, object frame at rest, metres.
+        piece_link: link name of each piece.
+        parts: the part tree, root first, parents before children.
+        frames: (4, 4) rest pose of every link frame in the object frame.
+    """
+
+    asset: Asset
+    pieces: list[Hull]
+    piece_link: list[str]
+    parts: list[PartPoints]
+    frames: dict[str, np.ndarray]
+
+    def part_of(self, link: str) -> int:
+        return next(i for i, p in enumerate(self.parts) if link in p.part.links)
+
+
+def layout(asset: Asset, pieces: list[Hull], piece_link: list[str]) -> Layout:
+    """The :class:`Layout` of ``asset`` with ``pieces`` (each on the link named in ``piece_link``)."""
+    frames = asset.link_transforms()
+    tree = parts(asset)
+    out = []
+    for part in tree:
+        chunks, visual_rows, piece_rows, origin_rows, row = [], {}, {}, {}, 0
+        for name in part.links:
+            for k, visual in enumerate(asset.links[name].visuals):
+                chunks.append(visual.mesh.vertices)
+                visual_rows[(name, k)] = slice(row, row + len(visual.mesh.vertices))
+                row += len(visual.mesh.vertices)
+        for m, (hull, link) in enumerate(zip(pieces, piece_link, strict=True)):
+            if link in part.links:
+                chunks.append(hull.vertices)
+                piece_rows[m] = slice(row, row + len(hull.vertices))
+                row += len(hull.vertices)
+        for name in [*part.links, *(tree[c].top for c in part.children)]:
+            chunks.append(frames[name][:3, 3][None])
+            origin_rows[name] = row
+            row += 1
+        out.append(PartPoints(part, np.concatenate(chunks), visual_rows, piece_rows, origin_rows))
+    return Layout(asset, pieces, list(piece_link), out, frames)
+
+
+def _normals(mesh: SurfaceMesh, vertices: np.ndarray) -> np.ndarray:
+    """(N, 3) unit normals of ``mesh``'s normal slots for new ``vertices``: each slot averages the
+    (area-weighted) face normals of the faces that use it, so smoothing groups and hard edges stay."""
+    if not len(mesh.normals):
+        return mesh.normals
+    tri = vertices[mesh.faces]
+    face_normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    acc = np.zeros_like(mesh.normals)
+    used = mesh.face_normals >= 0
+    for k in range(3):
+        rows = used[:, k]
+        np.add.at(acc, mesh.face_normals[rows, k], face_normal[rows])
+    length = np.linalg.norm(acc, axis=1, keepdims=True)
+    return np.where(length > 1e-300, acc / np.maximum(length, 1e-300), mesh.normals)
+
+
+def attach(lay: Layout, displacements: list[np.ndarray]) -> list[np.ndarray]:
+    """Displacements with every child part translated so its pivot follows its parent's field.
+
+    ``displacements[p]`` is (N_p, 3) for ``lay.parts[p].points``; parents come first.
+    """
+    out = [np.asarray(d, np.float64).copy() for d in displacements]
+    for p, pp in enumerate(lay.parts):
+        for c in pp.part.children:
+            top = lay.parts[c].part.top
+            shift = out[p][pp.origin_rows[top]] - out[c][lay.parts[c].origin_rows[top]]
+            out[c] += shift
+    return out
+
+
+def compose(lay: Layout, displacements: list[np.ndarray], min_thickness: float = 2e-3,
+            name: str | None = None, limits: dict[str, tuple[float, float]] | None = None
+            ) -> tuple[Asset, list[Hull]]:
+    """The object and its convex pieces deformed by per-part ``displacements`` (see :func:`attach`).
+
+    Returns the new asset (meshes in its object frame at rest, joints moved with
+    the geometry, revolute limits from ``limits`` where given) and its pieces
+    (object frame, convex hulls of the moved piece vertices, thickened to
+    ``min_thickness`` metres).
+    """
+    moved = attach(lay, displacements)
+    asset = lay.asset
+    links: dict[str, Link] = {}
+    pieces: list[Hull | None] = [None] * len(lay.pieces)
+    origin: dict[str, np.ndarray] = {}
+    for pp, disp in zip(lay.parts, moved, strict=True):
+        new = pp.points + disp
+        for link_name in pp.part.links:
+            link = asset.links[link_name]
+            visuals = []
+            for k, visual in enumerate(link.visuals):
+                vertices = new[pp.visual_rows[(link_name, k)]]
+                mesh = replace(visual.mesh.with_vertices(vertices), normals=_normals(visual.mesh, vertices))
+                visuals.append(Visual(visual.name, mesh, visual.source))
+            links[link_name] = Link(link.name, visuals, link.label, link.motion)
+            origin[link_name] = new[pp.origin_rows[link_name]]
+        for m, rows in pp.piece_rows.items():
+            pieces[m] = convex_hull(new[rows], min_thickness)
+    frames = {}
+    for link_name, pose in lay.frames.items():
+        frames[link_name] = pose.copy()
+        if link_name != asset.root:  # the root frame is the object frame
+            frames[link_name][:3, 3] = origin[link_name]
+    joints = []
+    for joint in asset.joints:
+        change = {"origin": np.linalg.inv(frames[joint.parent]) @ frames[joint.child]}
+        if joint.type == "prismatic":
+            ratio = _extent_ratio(lay, moved, joint.child, lay.frames[joint.child][:3, :3] @ joint.axis)
+            change.update(lower=joint.lower * ratio, upper=joint.upper * ratio)
+        elif joint.type == "revolute" and limits and joint.name in limits:
+            change.update(lower=limits[joint.name][0], upper=limits[joint.name][1])
+        joints.append(replace(joint, **change))
+    ordered = {n: links[n] for n in asset.links}
+    out = Asset(name or asset.name, ordered, joints, asset.object_id, asset.category, asset.source, dict(asset.meta))
+    return out, [p if p is not None else h for p, h in zip(pieces, lay.pieces, strict=True)]
+
+
+def _extent_ratio(lay: Layout, moved: list[np.ndarray], link: str, axis: np.ndarray) -> float:
+    """New over old extent of ``link``'s part along the (3,) object-frame ``axis``."""
+    p = lay.part_of(link)
+    pp = lay.parts[p]
+    rows = np.concatenate([np.arange(s.start, s.stop) for s in pp.visual_rows.values()] or [np.zeros(0, int)])
+    if not len(rows):
+        return 1.0
+    axis = axis / np.linalg.norm(axis)
+    before = pp.points[rows] @ axis
+    after = (pp.points[rows] + moved[p][rows]) @ axis
+    span = before.max() - before.min()
+    return float((after.max() - after.min()) / span) if span > 1e-12 else 1.0
+
+
+@dataclass
+class PieceField:
+    """The blended cage field of every part: displacement = ``operators[p] @ offsets``.
+
+    Attributes:
+        operators: per part, sparse (N_p, 42 * M) float64: row i holds
+            sum_m w_m(x_i) Phi_m(x_i) over the pieces m of the part, where Phi_m are the
+            mean value coordinates in piece m's cage and w_m a partition of unity.
+        cages: (M, 42, 3) cage vertices of every piece, metres.
+    """
+
+    operators: list[sparse.csr_matrix]
+    cages: np.ndarray
+
+    def displacements(self, offsets: np.ndarray) -> list[np.ndarray]:
+        """Per part (N_p, 3) displacements for cage vertex ``offsets`` (M, 42, 3), metres."""
+        flat = np.asarray(offsets, np.float64).reshape(-1, 3)
+        return [op @ flat for op in self.operators]
+
+
+def blend_weights(points: np.ndarray, pieces: list[Hull], width: float) -> np.ndarray:
+    """(N, M) smooth partition of unity over ``pieces`` for (N, 3) ``points``.
+
+    w_m is proportional to exp(-((d_m - d_min) / width)^2), with d_m the distance
+    bound of the point outside piece m (0 inside) and d_min the smallest over the
+    pieces: every point is led by the pieces that hold it, the fields of
+    touching pieces mix over about ``width`` metres, and a point outside every
+    piece still gets weights summing to 1.
+    """
+    if not pieces:
+        return np.zeros((len(points), 0))
+    dist = np.stack([np.maximum(signed_distance_bound(points, plane_equations(h)), 0.0) for h in pieces], axis=1)
+    w = np.exp(-(((dist - dist.min(axis=1, keepdims=True)) / max(width, 1e-12)) ** 2))
+    w[w < 1e-6] = 0.0
+    return w / w.sum(axis=1, keepdims=True)
+
+
+def piece_field(lay: Layout, cages: np.ndarray, faces: np.ndarray, blend: float = 0.03,
+                chunk: int = 4096) -> PieceField:
+    """The :class:`PieceField` of ``lay`` for piece ``cages`` (M, 42, 3) metres with cage ``faces``.
+
+    The blend width is ``blend`` times each part's bounding-box diagonal.
+    """
+    nv = cages.shape[1]
+    operators = []
+    for pp in lay.parts:
+        ids = sorted(pp.piece_rows)
+        rows_total = len(pp.points)
+        if not ids:
+            operators.append(sparse.csr_matrix((rows_total, nv * len(lay.pieces))))
+            continue
+        span = pp.points.max(axis=0) - pp.points.min(axis=0)
+        w = blend_weights(pp.points, [lay.pieces[m] for m in ids], blend * float(np.linalg.norm(span)))
+        data, rows, cols = [], [], []
+        for j, m in enumerate(ids):
+            sel = np.flatnonzero(w[:, j] > 0)
+            for start in range(0, len(sel), chunk):
+                part = sel[start:start + chunk]
+                phi = mean_value_coordinates(pp.points[part], cages[m], faces) * w[part, j, None]
+                rows.append(np.repeat(part, nv))
+                cols.append(np.tile(np.arange(nv) + m * nv, len(part)))
+                data.append(phi.reshape(-1))
+        operators.append(sparse.csr_matrix((np.concatenate(data), (np.concatenate(rows), np.concatenate(cols))),
+                                           shape=(rows_total, nv * len(lay.pieces))))
+    return PieceField(operators, cages)
+
+
+def scaling_displacements(lay: Layout, factors: dict[str, np.ndarray]) -> list[np.ndarray]:
+    """Per part displacements that scale each link about its visual bounding-box centre.
+
+    ``factors`` maps link names to (3,) scale factors along the object axes; a
+    link not named keeps its shape. Piece vertices and frame origins of a link
+    scale with it (a child part's origin with the parent part's first link).
+    """
+    out = []
+    for pp in lay.parts:
+        disp = np.zeros_like(pp.points)
+        for name in pp.part.links:
+            rows = [pp.visual_rows[(name, k)] for k in range(len(lay.asset.links[name].visuals))]
+            if name not in factors or not rows:
+                continue
+            verts = np.concatenate([pp.points[r] for r in rows])
+            centre = (verts.min(axis=0) + verts.max(axis=0)) / 2
+            scale = np.asarray(factors[name], np.float64) - 1.0
+            sel = rows + [s for m, s in pp.piece_rows.items() if lay.piece_link[m] == name]
+            for r in sel:
+                disp[r] = (pp.points[r] - centre) * scale
+            targets = [name] + [lay.parts[c].part.top for c in pp.part.children
+                                if lay.asset.parent_joint(lay.parts[c].part.top).parent == name]
+            for t in targets:
+                i = pp.origin_rows[t]
+                disp[i] = (pp.points[i] - centre) * scale
+        out.append(disp)
+    return out

@@ -1,0 +1,154 @@
+"""The evaluate stage: our samples and the baselines against the held-out objects of a category.
+
+Methods, all on the same split (the first ``shots`` objects of the largest
+kinematic group as training shots, every other object of the category as the
+test set) and the same seeds:
+
+- ``shots``: the training objects themselves (no generation);
+- ``scaling``: random per-link anisotropic scaling in [0.8, 1.25] per axis, joints moved with it;
+- ``independent``: ours with an independent code per piece instead of synchronized codes;
+- ``ours``: synchronized codes.
+
+Generated samples are exported and validated exactly as ``augment`` does, so
+validity (the share that loads and passes the sweep) is measured alongside
+the distribution metrics, which are computed on every attempted sample.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from artiaug.errors import ArtiaugError
+from artiaug.io.dataset import load_object
+from artiaug.io.workfolder import write_json
+from artiaug.metrics import Scores, object_cloud, score
+from artiaug.settings import Settings
+
+METHODS = ("shots", "scaling", "independent", "ours")
+MODE = {"scaling": "scaling", "independent": "independent", "ours": "synchronized"}
+POINTS = 4096
+
+Stages = Callable[[str, int | None], Callable[[str], None]]
+
+
+@dataclass
+class MethodResult:
+    """One method on one seed: its scores and, for generated samples, the share passing validation."""
+
+    method: str
+    seed: int
+    scores: Scores
+    attempted: int
+    valid: int | None
+
+    @property
+    def validity(self) -> float | None:
+        return self.valid / self.attempted if self.valid is not None and self.attempted else None
+
+
+@dataclass
+class Evaluation:
+    """Every method on every seed, for one category; ``table()`` gives the markdown summary."""
+
+    category: str
+    shots: list[str]
+    test: list[str]
+    per_shape: int
+    seeds: list[int]
+    results: list[MethodResult] = field(default_factory=list)
+    seconds: float = 0.0
+
+    def mean(self, method: str) -> dict[str, float | None]:
+        mine = [r for r in self.results if r.method == method]
+        out: dict[str, float | None] = {k: float(np.mean([getattr(r.scores, k) for r in mine]))
+                                        for k in ("mmd", "cov", "nna", "jsd")}
+        valid = [r.validity for r in mine if r.validity is not None]
+        out["validity"] = float(np.mean(valid)) if valid else None
+        return out
+
+    def table(self) -> str:
+        """Markdown table: MMD x10^3, COV %, 1-NNA %, JSD and validity %, means over the seeds."""
+        lines = [f"**{self.category}** ({len(self.shots)} shots, {len(self.test)} test objects, "
+                 f"{self.per_shape} samples per shot, seeds {', '.join(map(str, self.seeds))})", "",
+                 "| method | MMD ×10³ ↓ | COV % ↑ | 1-NNA % ↓ | JSD ↓ | valid % ↑ |", "|---|---|---|---|---|---|"]
+        for method in METHODS:
+            if not any(r.method == method for r in self.results):
+                continue
+            m = self.mean(method)
+            valid = "-" if m["validity"] is None else f"{100 * m['validity']:.1f}"
+            lines.append(f"| {method} | {1e3 * m['mmd']:.3f} | {100 * m['cov']:.1f} | {100 * m['nna']:.1f} | "
+                         f"{m['jsd']:.4f} | {valid} |")
+        return "\n".join(lines) + "\n"
+
+
+def _clouds(folders: list[Path], seed: int, progress: Callable[[str], None] | None = None) -> list[np.ndarray]:
+    from artiaug.generate import _rng
+
+    out = []
+    for folder in folders:
+        if progress:
+            progress(folder.name)
+        out.append(object_cloud(load_object(folder), POINTS, _rng(seed, "cloud", folder.name)))
+    return out
+
+
+def evaluate(data: Path, category: str, out: Path, settings: Settings, *, work: Path | None = None,
+             seeds: list[int] | None = None, methods: tuple[str, ...] = METHODS, device: str = "auto",
+             stages: Stages | None = None) -> Evaluation:
+    """Score every method against the held-out objects; write ``out/evaluation.json`` and ``out/<category>.md``.
+
+    The bases are fine-tuned once (seed ``settings.seed``); each seed then
+    synchronizes, samples and scores anew.
+    """
+    from artiaug import pipeline
+    from artiaug.generate import sample, split, sync, train_shots
+
+    def quiet(stage: str, total: int | None) -> Callable[[str], None]:
+        return lambda item: None
+
+    for method in methods:
+        if method not in METHODS:
+            raise ArtiaugError(f"unknown method '{method}'", element="--methods", fix=f"use {', '.join(METHODS)}")
+    stages = stages or quiet
+    seeds = seeds or [0, 1, 2]
+    start = time.perf_counter()
+    work = Path(work) if work else pipeline.default_work(category)
+    out = Path(out)
+    ingested = asdict(pipeline.ingest(Path(data), category, work, progress=stages("ingest", None)))
+    shots, test_ids = split(ingested, settings.shots)
+    if not test_ids:
+        raise ArtiaugError(f"no held-out objects of '{category}' left after {len(shots)} shots", path=data,
+                           element="--shots", fix="use fewer shots or more objects")
+    folders = {r["object_id"]: Path(r["folder"]) for r in ingested["objects"]}
+    links = sum(len(r["links"]) for r in ingested["objects"] if r["object_id"] in shots)
+    pipeline.decompose(work, settings.decompose, progress=stages("decompose", links), members=shots)
+    train_shots(work, shots, settings, device)
+    test = _clouds([folders[t] for t in test_ids], 0, stages("test clouds", len(test_ids)))
+    result = Evaluation(category, shots, test_ids, settings.per_shape, list(seeds))
+    for seed in seeds:
+        rng = np.random.default_rng([seed, 1])
+        if "shots" in methods:
+            clouds = _clouds([folders[s] for s in shots], seed)
+            result.results.append(MethodResult("shots", seed, score(clouds, test, rng), len(shots), None))
+        run = replace(settings, seed=seed)
+        if any(m in methods for m in ("independent", "ours")):
+            sync(work, shots, run.sync, seed=seed, device=device, progress=stages(f"sync {seed}", len(shots)))
+        for method in methods:
+            if method == "shots":
+                continue
+            target = out / method / f"seed{seed}"
+            records = sample(work, {s: folders[s] for s in shots}, target, run, MODE[method],
+                             progress=stages(f"{method} {seed}", len(shots) * run.per_shape))
+            paths = [Path(r.path) for r in records]
+            clouds = _clouds(paths, seed, stages(f"score {method} {seed}", len(paths)))
+            result.results.append(MethodResult(method, seed, score(clouds, test, rng), len(records),
+                                               sum(r.passed for r in records)))
+    result.seconds = time.perf_counter() - start
+    write_json(out / "evaluation.json", {"summary": result, "means": {m: result.mean(m) for m in methods}})
+    (out / f"{category}.md").write_text(result.table(), encoding="utf-8")
+    return result

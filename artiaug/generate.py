@@ -1,0 +1,635 @@
+"""The generation stages: synchronize the training shots, sample new objects, and ``augment`` (all stages).
+
+Work-folder artefacts of ``sync``::
+
+    sync/<reference>.npz   bases, cages and frames of the reference's pieces, the per-piece
+                           coefficients y (n, M, K) towards every shot, the maps S (M, K, D),
+                           the codes Z (n, D) and the Gaussian mixture over them
+    sync.json              members, settings, energies and residuals per reference
+
+``sample`` writes one PartNet-Mobility folder per sample under the output
+folder, each validated; a sample that fails validation goes under
+``rejected/`` with its report. ``augment`` runs every stage on a work folder,
+resuming from what is already there.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import shutil
+import time
+import zlib
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from artiaug.asset import Asset
+from artiaug.compose import Layout, PieceField, compose, layout, piece_field, scaling_displacements
+from artiaug.deform.fit import count_inverted, fit_coefficients, prepare_piece, triangle_quality
+from artiaug.errors import ArtiaugError
+from artiaug.ingest import parts
+from artiaug.io.dataset import load_object
+from artiaug.io.export import write_asset
+from artiaug.io.pieces import load_npz, read_correspondence, read_object_pieces, save_npz
+from artiaug.io.workfolder import read_json, write_json
+from artiaug.settings import Settings
+from artiaug.simready import Hull, SimReadyConfig, make_sim_ready
+from artiaug.synchronize import CodeModel, SyncConfig, fit_code_model, synchronize
+
+log = logging.getLogger(__name__)
+
+SYNC_DIR = "sync"
+SYNC_FILE = "sync.json"
+REPORT_FILE = "report.json"
+SETTINGS_FILE = "settings.json"
+REJECTED_DIR = "rejected"
+SHEET_DIR = "contact_sheets"
+MODES = ("synchronized", "independent", "scaling")
+
+Progress = Callable[[str], None]
+
+
+def _rng(seed: int, *keys: str | int) -> np.random.Generator:
+    return np.random.default_rng([seed, *(zlib.crc32(str(k).encode()) for k in keys)])
+
+
+@dataclass
+class Reference:
+    """The synchronized model of one reference object.
+
+    Attributes:
+        object_id: the reference.
+        members: the training objects, in the order of ``y`` and ``codes``.
+        bases: (M, K, 42, 3) bases of every piece, in each piece's normalised frame.
+        cages: (M, 42, 3) cage vertices, normalised; ``faces`` (80, 3) the cage faces.
+        centres: (M, 3) and ``scales`` (M,): each piece's frame (metres).
+        y: (n, M, K) coefficients deforming each piece onto its counterpart in each member
+            (zero for the reference itself).
+        maps: (M, K, D) S_m; ``codes`` (n, D) the whitened global codes.
+        model: the Gaussian mixture over ``codes``.
+        joints: the reference's revolute joints; ``limits`` (n, J, 2) the matching joint's
+            limits in each member, in the reference's sense of rotation (radians), and
+            ``limit_map`` (D, J, 2) the least-squares map from a code to limits
+            (exact on the members' codes when D = n).
+    """
+
+    object_id: str
+    members: list[str]
+    bases: np.ndarray
+    cages: np.ndarray
+    faces: np.ndarray
+    centres: np.ndarray
+    scales: np.ndarray
+    y: np.ndarray
+    maps: np.ndarray
+    codes: np.ndarray
+    model: CodeModel
+    joints: list[str] = field(default_factory=list)
+    limits: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2)))
+    limit_map: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2)))
+
+    def joint_limits(self, code: np.ndarray) -> dict[str, tuple[float, float]]:
+        """Revolute limits for a (D,) code: the centre and width of each range kept within
+        the members' centres and widths, so no range collapses or outgrows them."""
+        if not self.joints:
+            return {}
+        raw = np.einsum("d,djk->jk", code, self.limit_map)
+        centre, width = raw.mean(axis=1), np.abs(raw[:, 1] - raw[:, 0])
+        centres, widths = self.limits.mean(axis=2), self.limits[:, :, 1] - self.limits[:, :, 0]
+        centre = np.clip(centre, centres.min(axis=0), centres.max(axis=0))
+        width = np.clip(width, widths.min(axis=0), widths.max(axis=0))
+        return {name: (float(c - w / 2), float(c + w / 2)) for name, c, w in zip(self.joints, centre, width,
+                                                                                  strict=True)}
+
+    def metric_bases(self) -> np.ndarray:
+        """(M, 126, K) bases in metres per unit coefficient (see :func:`metric_bases`)."""
+        return metric_bases(self.bases, self.scales)
+
+    def offsets(self, coefficients: np.ndarray) -> np.ndarray:
+        """(M, 42, 3) cage vertex offsets, metres, for per-piece (M, K) ``coefficients``."""
+        return np.einsum("mk,mkvd->mvd", coefficients, self.bases) * self.scales[:, None, None]
+
+    def cages_metres(self) -> np.ndarray:
+        return self.cages * self.scales[:, None, None] + self.centres[:, None, :]
+
+
+def metric_bases(bases: np.ndarray, scales: np.ndarray) -> np.ndarray:
+    """(M, 126, K) cage displacement, metres, per unit coefficient, of (M, K, 42, 3) normalised
+    ``bases`` of pieces of (M,) ``scales`` (metres)."""
+    m, k = bases.shape[:2]
+    return (bases * scales[:, None, None, None]).reshape(m, k, -1).transpose(0, 2, 1)
+
+
+def write_reference(work: Path, ref: Reference) -> Path:
+    path = Path(work) / SYNC_DIR / f"{ref.object_id}.npz"
+    save_npz(path, members=np.array(ref.members, dtype=str), bases=ref.bases, cages=ref.cages, faces=ref.faces,
+          centres=ref.centres, scales=ref.scales, y=ref.y, maps=ref.maps, codes=ref.codes,
+          gmm_weights=ref.model.weights, gmm_means=ref.model.means, gmm_covariances=ref.model.covariances,
+          joints=np.array(ref.joints, dtype=str), limits=ref.limits, limit_map=ref.limit_map)
+    return path
+
+
+def read_reference(work: Path, object_id: str) -> Reference:
+    d = load_npz(Path(work) / SYNC_DIR / f"{object_id}.npz", "sync")
+    return Reference(object_id, [str(m) for m in d["members"]], d["bases"], d["cages"], d["faces"], d["centres"],
+                     d["scales"], d["y"], d["maps"], d["codes"],
+                     CodeModel(d["gmm_weights"], d["gmm_means"], d["gmm_covariances"]),
+                     [str(j) for j in d["joints"]], d["limits"], d["limit_map"])
+
+
+def _digest(*parts: object) -> str:
+    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def _file_digest(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+@dataclass
+class SyncRecord:
+    """One reference's synchronization: pieces, code size, rounds, energy and residuals (metres)."""
+
+    reference: str
+    pieces: int
+    code_dim: int
+    rounds: int
+    converged: bool
+    energy: float
+    residual_mean: float
+    residual_max: float
+    fit_seconds: float
+
+
+def member_limits(assets: dict[str, Asset], group: dict, ref: str, members: list[str],
+                  mirrors: dict[str, dict[str, np.ndarray]]) -> tuple[list[str], np.ndarray]:
+    """The reference's revolute joints and, per member, the limits of its matching joint (n, J, 2).
+
+    Joints are matched through their child parts; a member whose axis turns the
+    other way (in the object frame, after the part's mirror ``mirrors[member][link]``, given
+    for the reference's links)
+    has its limits negated and swapped, so every row uses the reference's sense.
+    """
+    asset = assets[ref]
+    part_links = {p.top: p.links for p in parts(asset)}
+    frames = {m: assets[m].link_transforms() for m in members}
+    joints = [j for j in asset.joints if j.type == "revolute"]
+    limits = np.zeros((len(members), len(joints), 2))
+    for k, joint in enumerate(joints):
+        part = group["matches"][ref].index(joint.child)
+        axis = frames[ref][joint.child][:3, :3] @ joint.axis
+        for i, member in enumerate(members):
+            theirs = assets[member].parent_joint(group["matches"][member][part])
+            if theirs is None or theirs.type != "revolute":
+                limits[i, k] = (joint.lower, joint.upper)
+                continue
+            found = [mirrors.get(member, {}).get(link) for link in part_links[joint.child]]
+            mirror = next((f for f in found if f is not None), np.eye(3))
+            other = np.linalg.det(mirror) * mirror @ frames[member][theirs.child][:3, :3] @ theirs.axis
+            limits[i, k] = (theirs.lower, theirs.upper) if axis @ other >= 0 else (-theirs.upper, -theirs.lower)
+    return [j.name for j in joints], limits
+
+
+def sync(work: Path, members: list[str], config: SyncConfig | None = None, *, weights: Path | None = None,
+         seed: int = 0, device: str = "auto", progress: Progress | None = None) -> list[SyncRecord]:
+    """Synchronize every member of a training split as a reference; write ``sync/`` and ``sync.json``.
+
+    Reads the work folder's pieces and correspondences and the fine-tuned bases
+    (``bases.pt``, or ``weights``). A work folder whose ``sync.json`` matches the
+    members, settings and weights is left as it is.
+    """
+    from artiaug.deform.network import load_checkpoint, select_device
+    from artiaug.deform.train import predict_bases
+    from artiaug.learning import MODEL_FILE
+
+    config = config or SyncConfig()
+    work = Path(work)
+    weights = Path(weights) if weights else work / MODEL_FILE
+    if not weights.is_file():
+        raise ArtiaugError("no fine-tuned bases", path=weights, fix="run 'artiaug train' first")
+    decomposed = read_json(work / "decompose.json")
+    fingerprint = _digest(sorted(members), asdict(config), seed, _file_digest(weights), decomposed.get("fingerprint"))
+    path = work / SYNC_FILE
+    if path.is_file():
+        previous = read_json(path)
+        if previous.get("fingerprint") == fingerprint and all(
+                (work / SYNC_DIR / f"{m}.npz").is_file() for m in members):
+            return [SyncRecord(**r) for r in previous["references"]]
+    dev = select_device(device)
+    network, _ = load_checkpoint(weights, dev)
+    items = {m: read_object_pieces(work, m) for m in members}
+    ingested = read_json(work / "ingest.json")
+    folders = {r["object_id"]: Path(r["folder"]) for r in ingested["objects"]}
+    group = next(g for g in ingested["groups"] if members[0] in g["members"])
+    assets = {m: load_object(folders[m]) for m in members}
+    records = []
+    for ref in members:
+        if progress:
+            progress(ref)
+        start = time.perf_counter()
+        rng = _rng(seed, "sync", ref)
+        prepared = [prepare_piece(h, network.config.points, rng) for h in items[ref].pieces]
+        bases = predict_bases(network, prepared, dev)
+        k = network.config.bases
+        y = np.zeros((len(members), len(prepared), k))
+        mirrors: dict[str, dict[str, np.ndarray]] = {}
+        for i, other in enumerate(members):
+            if other == ref:
+                continue
+            corr = read_correspondence(work, ref, other)
+            mirrors[other] = {items[ref].links[int(items[ref].piece_link[m])]: corr.transforms[j][:3, :3]
+                              for j, m in enumerate(corr.pieces)}
+            for j, m in enumerate(corr.pieces):
+                target = prepared[m].frame.to_unit(corr.counterpart(items[other].samples, j))
+                y[i, m] = fit_coefficients(prepared[m], bases[m], target, points=2048)
+        joints, limits = member_limits(assets, group, ref, members, mirrors)
+        fit_seconds = time.perf_counter() - start
+        scales = np.array([p.frame.scale for p in prepared])
+        result = synchronize(metric_bases(bases, scales), y, config)
+        limit_map = np.linalg.lstsq(result.codes, limits.reshape(len(members), -1), rcond=None)[0]
+        reference = Reference(ref, list(members), bases, np.stack([p.cage for p in prepared]), prepared[0].faces,
+                              np.stack([p.frame.centre for p in prepared]), scales, y, result.maps, result.codes,
+                              fit_code_model(result.codes, config, seed), joints, limits,
+                              limit_map.reshape(result.codes.shape[1], len(joints), 2))
+        write_reference(work, reference)
+        records.append(SyncRecord(ref, len(prepared), result.codes.shape[1], len(result.energy), result.converged,
+                                  result.energy[-1] if result.energy else 0.0, float(result.residual.mean()),
+                                  float(result.residual.max()), fit_seconds))
+    write_json(path, {"fingerprint": fingerprint, "members": members, "config": config, "seed": seed,
+                      "weights": str(weights), "references": records})
+    return records
+
+
+@dataclass
+class SampleRecord:
+    """One sample: where it went, whether it passed validation, why not (``reason``, and the
+    ``failed`` checks), and its times (seconds).
+
+    ``redraws`` counts codes drawn again because they inverted a piece; ``shrink`` is
+    the factor (1: none) the last draw's deformation was scaled by when every redraw did.
+    """
+
+    name: str
+    reference: str
+    mode: str
+    passed: bool
+    reason: str
+    failed: list[str]
+    redraws: int
+    shrink: float
+    seconds_compose: float
+    seconds_export: float
+    seconds_validate: float
+    path: str
+
+
+@dataclass
+class Draw:
+    """One sample before composition: per-part (N_p, 3) displacements, metres, and revolute
+    joint limits (name -> (lower, upper), radians) replacing the reference's."""
+
+    displacements: list[np.ndarray]
+    limits: dict[str, tuple[float, float]]
+
+
+@dataclass
+class Generator:
+    """Draws samples of one reference in one mode: ``synchronized`` (global codes through S_m),
+    ``independent`` (each piece its own code, fitted piece by piece) or ``scaling`` (random
+    per-link anisotropic scaling in [0.8, 1.25] per axis, the usual baseline)."""
+
+    reference: Reference | None
+    lay: Layout
+    field: PieceField | None
+    mode: str
+    piece_models: list[tuple[np.ndarray, CodeModel]] = field(default_factory=list)
+    checked: list[list[tuple[slice, np.ndarray]]] = field(default_factory=list)
+
+    @classmethod
+    def build(cls, lay: Layout, reference: Reference | None, mode: str, settings: Settings) -> Generator:
+        if mode not in MODES:
+            raise ArtiaugError(f"unknown sampling mode '{mode}'", element="--mode",
+                               fix=f"use one of {', '.join(MODES)}")
+        checked = []
+        for pp in lay.parts:  # the well-shaped triangles of every visual and piece, to keep oriented
+            meshes = [(rows, lay.asset.links[link].visuals[k].mesh.faces) for (link, k), rows in pp.visual_rows.items()]
+            meshes += [(rows, lay.pieces[m].faces) for m, rows in pp.piece_rows.items()]
+            checked.append([(rows, faces[triangle_quality(pp.points[rows], faces) > settings.min_quality])
+                            for rows, faces in meshes])
+        if mode == "scaling":
+            return cls(None, lay, None, mode, checked=checked)
+        assert reference is not None
+        gen = cls(reference, lay, piece_field(lay, reference.cages_metres(), reference.faces, settings.blend), mode,
+                  checked=checked)
+        if mode == "independent":
+            metric = reference.metric_bases()
+            for m in range(len(reference.scales)):
+                single = synchronize(metric[m:m + 1], reference.y[:, m:m + 1], settings.sync)
+                gen.piece_models.append((single.maps[0], fit_code_model(single.codes, settings.sync, m)))
+        return gen
+
+    def draw(self, rng: np.random.Generator) -> Draw:
+        """One random sample: per-part displacements (see :func:`artiaug.compose.compose`) and limits."""
+        if self.mode == "scaling":
+            factors = {name: np.exp(rng.uniform(np.log(0.8), np.log(1.25), 3)) for name in self.lay.asset.links}
+            return Draw(scaling_displacements(self.lay, factors), {})
+        ref = self.reference
+        assert ref is not None and self.field is not None
+        if self.mode == "synchronized":
+            code = ref.model.sample(1, rng)[0]
+            coefficients, limits = np.einsum("mkd,d->mk", ref.maps, code), ref.joint_limits(code)
+        else:  # no global code, so no object-level quantity such as a joint limit to carry
+            coefficients, limits = np.stack([s @ model.sample(1, rng)[0] for s, model in self.piece_models]), {}
+        return Draw(self.field.displacements(ref.offsets(coefficients)), limits)
+
+    def draw_valid(self, rng: np.random.Generator, redraws: int) -> tuple[Draw, int, float]:
+        """A draw that flips no well-shaped triangle: up to ``redraws`` new draws, then the last
+        one's deformation (and its change of limits) halved until it flips none; the
+        deformation is linear in the coefficients, and zero coefficients are the reference.
+
+        Returns the draw, the redraws made and the scale kept.
+        """
+        drawn = self.draw(rng)
+        tries = 0
+        while self.inverted(drawn.displacements) and tries < redraws:
+            tries += 1
+            drawn = self.draw(rng)
+        scale = 1.0
+        while self.inverted([d * scale for d in drawn.displacements]) and scale > 1e-3:
+            scale /= 2
+        if scale == 1.0:
+            return drawn, tries, scale
+        rest = {j.name: (j.lower, j.upper) for j in self.lay.asset.joints}
+        limits = {n: tuple(r + scale * (v - r) for v, r in zip(lim, rest[n], strict=True))
+                  for n, lim in drawn.limits.items()}
+        return Draw([d * scale for d in drawn.displacements], limits), tries, scale
+
+    def inverted(self, displacements: list[np.ndarray]) -> int:
+        """Well-shaped triangles (visual meshes and pieces) that the displacements flip or collapse.
+
+        Slivers are left out: their normals flip under the slightest smooth deformation
+        without any visible fold.
+        """
+        count = 0
+        for pp, disp, checked in zip(self.lay.parts, displacements, self.checked, strict=True):
+            for rows, faces in checked:
+                count += count_inverted(pp.points[rows], pp.points[rows] + disp[rows], faces)
+        return count
+
+
+def reference_layout(work: Path, object_id: str, folder: Path) -> Layout:
+    """The reference object and its convex pieces, ready to deform."""
+    asset = load_object(folder)
+    items = read_object_pieces(work, object_id)
+    return layout(asset, items.pieces, [items.links[int(i)] for i in items.piece_link])
+
+
+def _pieces_by_link(asset: Asset, pieces: list[Hull], piece_link: list[str]) -> dict[str, list[Hull]]:
+    """Object-frame ``pieces`` (each on the link named in ``piece_link``) grouped by link, in link frames."""
+    from artiaug.pipeline import pieces_in_link_frames
+
+    grouped: dict[str, list[Hull]] = {}
+    for hull, link in zip(pieces, piece_link, strict=True):
+        grouped.setdefault(link, []).append(hull)
+    return pieces_in_link_frames(asset, grouped)
+
+
+def emit(asset: Asset, pieces: list[Hull], piece_link: list[str], out: Path, name: str, settings: Settings,
+         provenance: dict) -> tuple[bool, str, list[str], float, float, Path]:
+    """Export one generated object, validate it, and move it to ``out/name`` or ``out/rejected/name``.
+
+    Returns (passed, reason, failed checks, export seconds, validate seconds, final folder).
+    """
+    from artiaug.validate import validate_asset
+
+    start = time.perf_counter()
+    sim = make_sim_ready(asset, SimReadyConfig(), collisions=_pieces_by_link(asset, pieces, piece_link))
+    staging = out / ".staging" / name
+    write_asset(sim, staging, force=True, provenance=provenance)
+    exported = time.perf_counter()
+    try:
+        report = validate_asset(staging, settings.validate)
+        passed, reason = report.passed, report.summary()
+        failed = [c.name for c in report.checks if not c.passed]
+    except ArtiaugError as exc:
+        report, passed, reason, failed = None, False, str(exc), ["validate"]
+    validated = time.perf_counter()
+    final = out / name if passed else out / REJECTED_DIR / name
+    final.parent.mkdir(parents=True, exist_ok=True)
+    if final.exists():
+        shutil.rmtree(final)
+    os.replace(staging, final)
+    if not passed:
+        write_json(final / "validate.json", report if report is not None else {"error": reason})
+    return passed, reason, failed, exported - start, validated - exported, final
+
+
+def sample(work: Path, references: dict[str, Path], out: Path, settings: Settings, mode: str = "synchronized",
+           progress: Progress | None = None) -> list[SampleRecord]:
+    """``settings.per_shape`` samples of every reference (object id -> folder), exported and validated.
+
+    Samples already under ``out`` (or ``out/rejected``) from an earlier run with the
+    same settings, mode and synchronization are kept and reported again, not redone.
+    """
+    out = Path(out)
+    fingerprint = _digest(settings.as_dict(), mode, sorted(references), read_json(work / SYNC_FILE).get("fingerprint")
+                          if mode != "scaling" else None)
+    previous = {}
+    if (out / REPORT_FILE).is_file():
+        report = read_json(out / REPORT_FILE)
+        if report.get("fingerprint") == fingerprint:
+            previous = {r["name"]: SampleRecord(**r) for r in report.get("samples", [])}
+    records: list[SampleRecord] = []
+    for ref_id, folder in references.items():
+        lay = reference_layout(work, ref_id, folder)
+        reference = read_reference(work, ref_id) if mode != "scaling" else None
+        gen: Generator | None = None
+        for k in range(settings.per_shape):
+            name = f"{ref_id}-{mode[:4]}-{k:03d}" if mode != "synchronized" else f"{ref_id}-{k:03d}"
+            if progress:
+                progress(name)
+            old = previous.get(name)
+            if old is not None and Path(old.path).is_dir():
+                records.append(old)
+                continue
+            gen = gen or Generator.build(lay, reference, mode, settings)
+            start = time.perf_counter()
+            rng = _rng(settings.seed, mode, ref_id, k)
+            drawn, redraws, shrink = gen.draw_valid(rng, settings.max_redraws)
+            asset, pieces = compose(lay, drawn.displacements, settings.decompose.min_thickness,
+                                    name=f"{lay.asset.name}_{k:03d}", limits=drawn.limits)
+            asset.meta = {**lay.asset.meta, "anno_id": name}
+            composed = time.perf_counter()
+            passed, reason, failed, t_export, t_validate, final = emit(
+                asset, pieces, lay.piece_link, out, name, settings,
+                {"stage": "sample", "mode": mode, "reference": ref_id, "index": k, "seed": settings.seed,
+                 "redraws": redraws, "shrink": shrink})
+            records.append(SampleRecord(name, ref_id, mode, passed, "" if passed else reason, failed, redraws, shrink,
+                                        composed - start, t_export, t_validate, str(final)))
+        # so an interrupted run resumes from here
+        write_json(out / REPORT_FILE, {"fingerprint": fingerprint, "samples": records})
+    shutil.rmtree(out / ".staging", ignore_errors=True)
+    return records
+
+
+@dataclass
+class AugmentSummary:
+    """What one ``augment`` run did; written (with every sample) as ``report.json``.
+
+    Attributes:
+        shots: the training objects (references); ``held_out`` the category's other objects.
+        attempted, passed, rejected: sample counts; ``reasons`` counts rejections by failed check.
+        stage_seconds: wall time of each stage.
+        sheets: the contact sheets written.
+    """
+
+    category: str
+    data: str
+    out: str
+    shots: list[str]
+    held_out: list[str]
+    attempted: int = 0
+    passed: int = 0
+    rejected: int = 0
+    reasons: dict[str, int] = field(default_factory=dict)
+    stage_seconds: dict[str, float] = field(default_factory=dict)
+    sheets: list[str] = field(default_factory=list)
+
+
+Stages = Callable[[str, int | None], Progress]
+
+
+def _quiet(stage: str, total: int | None) -> Progress:
+    return lambda item: None
+
+
+def split(ingested: dict, shots: int) -> tuple[list[str], list[str]]:
+    """Training shots (the first ``shots`` members, by id, of the largest kinematic group) and the rest."""
+    groups = ingested["groups"]
+    if not groups:
+        raise ArtiaugError("no kinematic group to train on", element="ingest.json", fix="ingest objects first")
+    group = max(groups, key=lambda g: (len(g["members"]), -groups.index(g)))
+    train = sorted(group["members"])[:shots]
+    if len(train) < 2:
+        raise ArtiaugError(f"only {len(train)} object in the largest kinematic group of '{ingested['category']}'",
+                           element=f"group {group['signature']}", fix="give at least two objects of one structure")
+    return train, [r["object_id"] for r in ingested["objects"] if r["object_id"] not in train]
+
+
+def _train_current(work: Path, shots: list[str], settings: Settings, fingerprint: str | None) -> bool:
+    from artiaug.learning import MODEL_FILE, TRAIN_FILE
+
+    if not (work / MODEL_FILE).is_file() or not (work / TRAIN_FILE).is_file():
+        return False
+    record = read_json(work / TRAIN_FILE)
+    return (record.get("members") == shots and record.get("decompose") == fingerprint
+            and record.get("settings") == asdict(settings.train)
+            and record.get("train", {}).get("seed") == settings.seed)
+
+
+def train_shots(work: Path, shots: list[str], settings: Settings, device: str = "auto",
+                progress: Callable[[int, float], None] | None = None) -> dict | None:
+    """Fine-tune the shipped bases on the shots unless ``bases.pt`` already is that; the record, or ``None``."""
+    from artiaug.learning import FINE_TUNE, fine_tune
+
+    fingerprint = read_json(work / "decompose.json").get("fingerprint")
+    if _train_current(work, shots, settings, fingerprint):
+        return None
+    config = replace(FINE_TUNE, epochs=settings.train.epochs, lr=settings.train.lr, seed=settings.seed)
+    return fine_tune(work, members=shots, config=config, max_pairs=settings.train.max_pairs, device=device,
+                     progress=progress, provenance={"decompose": fingerprint, "settings": asdict(settings.train)})
+
+
+def write_sheets(out: Path, references: dict[str, Path], records: list[SampleRecord], count: int) -> list[Path]:
+    """One contact sheet per reference: the reference and its first ``count`` samples (rendered headless)."""
+    from artiaug.render import RenderError, contact_sheet, framing, render, write_png
+
+    written = []
+    for ref_id, folder in references.items():
+        mine = [r for r in records if r.reference == ref_id][:count]
+        try:
+            reference = load_object(folder)
+            frame = framing(reference)  # one framing per sheet, so size changes show
+            tiles = [(render(load_object(Path(r.path)), frame=frame), r.passed) for r in mine]
+            sheet = contact_sheet(render(reference, frame=frame), tiles)
+        except (RenderError, ArtiaugError) as exc:
+            log.warning("no contact sheet for %s: %s", ref_id, exc)
+            continue
+        written.append(write_png(sheet, out / SHEET_DIR / f"{ref_id}.png"))
+    return written
+
+
+def augment(data: Path | None, category: str, out: Path, settings: Settings, *, work: Path | None = None,
+            device: str = "auto", force: bool = False, stages: Stages | None = None,
+            epochs: Callable[[int, float], None] | None = None) -> AugmentSummary:
+    """Every stage in order: (demo data,) ingest, decompose, train, sync, sample, contact sheets, report.
+
+    ``data`` None runs on procedural demo objects of ``category``. Each stage
+    reuses what the work folder already holds for the same inputs and settings,
+    and samples already written to ``out`` with the same settings are kept.
+    ``stages(name, total)`` starts a stage's progress and returns its per-item callback.
+    """
+    from artiaug import pipeline
+
+    stages = stages or _quiet
+    work = Path(work) if work else pipeline.default_work(category)
+    out = Path(out)
+    times: dict[str, float] = {}
+    start = time.perf_counter()
+    if data is None:
+        data = work / "demo-data"
+        if not any(data.glob("*/mobility.urdf")):
+            count = max(6, settings.shots + 1)
+            pipeline.demo_data(data, category, count, settings.seed, force=True, progress=stages("demo data", count))
+        times["demo data"] = time.perf_counter() - start
+    t = time.perf_counter()
+    ingested = asdict(pipeline.ingest(Path(data), category, work, progress=stages("ingest", None)))
+    times["ingest"] = time.perf_counter() - t
+    shots, held_out = split(ingested, settings.shots)
+    resolved = {"settings": settings.as_dict(), "data": str(Path(data).resolve()), "shots": shots,
+                "held_out": held_out,
+                "articulation": {r["object_id"]: [j for j in r["joints"] if j["type"] != "fixed"]
+                                 for r in ingested["objects"] if r["object_id"] in shots}}
+    if (out / SETTINGS_FILE).is_file() and json.loads(json.dumps(resolved, default=str)) != read_json(
+            out / SETTINGS_FILE):
+        if not force:
+            raise ArtiaugError("this output folder holds samples made with other settings", path=out,
+                               fix="choose another --out, or pass --force to replace it")
+        shutil.rmtree(out)
+    write_json(out / SETTINGS_FILE, resolved)
+    t = time.perf_counter()
+    links = sum(len(r["links"]) for r in ingested["objects"] if r["object_id"] in shots)
+    pipeline.decompose(work, settings.decompose, progress=stages("decompose", links), members=shots)
+    times["decompose"] = time.perf_counter() - t
+    t = time.perf_counter()
+    train_shots(work, shots, settings, device, epochs)
+    times["train"] = time.perf_counter() - t
+    t = time.perf_counter()
+    sync(work, shots, settings.sync, seed=settings.seed, device=device, progress=stages("sync", len(shots)))
+    times["sync"] = time.perf_counter() - t
+    t = time.perf_counter()
+    folders = {r["object_id"]: Path(r["folder"]) for r in ingested["objects"]}
+    references = {s: folders[s] for s in shots}
+    records = sample(work, references, out, settings, progress=stages("sample", len(shots) * settings.per_shape))
+    times["sample"] = time.perf_counter() - t
+    t = time.perf_counter()
+    sheets = write_sheets(out, references, records, settings.sheet)
+    times["contact sheets"] = time.perf_counter() - t
+    summary = AugmentSummary(category, str(data), str(out), shots, held_out, attempted=len(records),
+                             passed=sum(r.passed for r in records), rejected=sum(not r.passed for r in records),
+                             reasons=_reasons(records), stage_seconds=times, sheets=[str(p) for p in sheets])
+    write_json(out / REPORT_FILE, {"summary": summary, **read_json(out / REPORT_FILE)})
+    return summary
+
+
+def _reasons(records: list[SampleRecord]) -> dict[str, int]:
+    """Rejections counted by the checks that failed (``sweep``, ``load_mujoco``, ...)."""
+    counts: dict[str, int] = {}
+    for r in records:
+        for name in r.failed:
+            counts[name] = counts.get(name, 0) + 1
+    return counts

@@ -1,0 +1,116 @@
+"""Distribution metrics between generated and held-out objects (the paper's protocol).
+
+Every object is a cloud of surface points at rest, centred on its bounding box
+and scaled to a unit bounding-box diagonal. Distances between clouds are the
+squared Chamfer distance (mean squared nearest distance both ways). Pure
+computation.
+
+- MMD: mean over test clouds of the distance to the nearest sample (lower is better).
+- COV: share of test clouds that are the nearest test cloud of at least one sample (higher).
+- 1-NNA: leave-one-out accuracy of the 1-nearest-neighbour classifier telling samples
+  from test clouds, on equally many of each (50% is ideal, lower is better).
+- JSD: Jensen-Shannon divergence between the occupancy of a voxel grid by all
+  sample points and by all test points (lower is better).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from artiaug.asset import Asset
+from artiaug.decompose.convex import sample_surface
+
+
+def normalise(points: np.ndarray) -> np.ndarray:
+    """(N, 3) points centred on their bounding box, scaled to a unit bounding-box diagonal."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    return (points - (lo + hi) / 2) / max(float(np.linalg.norm(hi - lo)), 1e-12)
+
+
+def object_cloud(asset: Asset, count: int, rng: np.random.Generator) -> np.ndarray:
+    """(count, 3) normalised surface points of every visual mesh of ``asset`` at rest, area-weighted."""
+    meshes = [v.mesh for link in asset.links.values() for v in link.visuals if len(v.mesh.faces)]
+    offsets = np.cumsum([0] + [len(m.vertices) for m in meshes])
+    vertices = np.concatenate([m.vertices for m in meshes])
+    faces = np.concatenate([m.faces + o for m, o in zip(meshes, offsets, strict=False)])
+    points, _ = sample_surface(vertices, faces, count, rng)
+    return normalise(points)
+
+
+def chamfer_matrix(a: list[np.ndarray], b: list[np.ndarray]) -> np.ndarray:
+    """(|a|, |b|) squared Chamfer distances between every cloud of ``a`` and every cloud of ``b``."""
+    trees_a, trees_b = [cKDTree(x) for x in a], [cKDTree(x) for x in b]
+    out = np.zeros((len(a), len(b)))
+    for i, (pa, ta) in enumerate(zip(a, trees_a, strict=True)):
+        for j, (pb, tb) in enumerate(zip(b, trees_b, strict=True)):
+            out[i, j] = (tb.query(pa)[0] ** 2).mean() + (ta.query(pb)[0] ** 2).mean()
+    return out
+
+
+def mmd(sample_test: np.ndarray) -> float:
+    """MMD from (S, T) sample-to-test distances."""
+    return float(sample_test.min(axis=0).mean())
+
+
+def coverage(sample_test: np.ndarray) -> float:
+    """COV from (S, T) sample-to-test distances."""
+    return float(len(np.unique(sample_test.argmin(axis=1))) / sample_test.shape[1])
+
+
+def one_nna(ss: np.ndarray, tt: np.ndarray, st: np.ndarray) -> float:
+    """1-NNA from sample-sample (S, S), test-test (T, T) and sample-test (S, T) distances."""
+    s, t = len(ss), len(tt)
+    full = np.block([[ss, st], [st.T, tt]]).astype(np.float64)
+    np.fill_diagonal(full, np.inf)
+    nearest = full.argmin(axis=1)
+    labels = np.r_[np.zeros(s, bool), np.ones(t, bool)]
+    return float((labels[nearest] == labels).mean())
+
+
+def jsd(samples: list[np.ndarray], test: list[np.ndarray], resolution: int = 28) -> float:
+    """JSD between the voxel occupancy of all ``samples`` points and all ``test`` points (base-2 logs).
+
+    Clouds are normalised, so they lie in [-0.5, 0.5]^3.
+    """
+    edges = np.linspace(-0.5, 0.5, resolution + 1)
+
+    def occupancy(clouds: list[np.ndarray]) -> np.ndarray:
+        counts = np.histogramdd(np.concatenate(clouds), bins=(edges, edges, edges))[0].ravel()
+        return counts / max(counts.sum(), 1.0)
+
+    p, q = occupancy(samples), occupancy(test)
+    m = (p + q) / 2
+
+    def kl(x: np.ndarray) -> float:
+        nz = x > 0
+        return float((x[nz] * np.log2(x[nz] / m[nz])).sum())
+
+    return 0.5 * kl(p) + 0.5 * kl(q)
+
+
+@dataclass
+class Scores:
+    """The four metrics of one set of samples against one test set."""
+
+    mmd: float
+    cov: float
+    nna: float
+    jsd: float
+    samples: int
+
+
+def score(samples: list[np.ndarray], test: list[np.ndarray], rng: np.random.Generator) -> Scores:
+    """Every metric of ``samples`` against ``test`` (normalised clouds).
+
+    1-NNA takes as many samples as there are test clouds (drawn from ``rng``),
+    so 50% stays the ideal whatever the number of samples.
+    """
+    st = chamfer_matrix(samples, test)
+    tt = chamfer_matrix(test, test)
+    pick = np.sort(rng.permutation(len(samples))[:len(test)])
+    chosen = [samples[i] for i in pick]
+    ss = chamfer_matrix(chosen, chosen)
+    return Scores(mmd(st), coverage(st), one_nna(ss, tt, st[pick]), jsd(samples, test), len(samples))

@@ -1,0 +1,164 @@
+"""Per-category settings: ``pipelines/<category>.toml`` over defaults, resolved once per run.
+
+A file may hold any of these tables (every key optional)::
+
+    [augment]    shots, per_shape, seed, blend, min_quality, max_redraws, sheet
+    [decompose]  any field of DecomposeConfig (threshold, max_pieces, ...)
+    [train]      epochs, max_pairs, lr
+    [sync]       any field of SyncConfig (code_dim, components, covariance_reg, spread, ...)
+    [validate]   steps, tolerance, contacts, states (fractions of each other joint's range
+                 at which it sits while one joint sweeps, besides its limits)
+
+A category with no file runs on the defaults; the articulation states then
+come from the joints' limits alone. The resolved settings are written beside
+the samples so a run can be repeated.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from artiaug.decompose.convex import DecomposeConfig
+from artiaug.errors import ArtiaugError
+from artiaug.synchronize import SyncConfig
+from artiaug.validate import ValidateConfig
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    """Fine-tuning: epochs, most (piece, counterpart) pairs, Adam learning rate."""
+
+    epochs: int = 8
+    max_pairs: int = 200
+    lr: float = 3e-4
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Everything one ``augment`` run depends on.
+
+    Attributes:
+        category: the category.
+        shots: training objects (the first ``shots`` of the largest kinematic group, by id).
+        per_shape: samples drawn per training object.
+        seed: every random choice of training, synchronization and sampling.
+        blend: width of the blend between the fields of neighbouring pieces, as a
+            fraction of the part's bounding-box diagonal.
+        min_quality: triangles of the visual meshes and pieces whose quality (twice the area
+            over the squared longest edge; 0.87 equilateral) exceeds this must not flip.
+        max_redraws: new codes drawn for one sample while it would flip such a triangle.
+        sheet: samples shown on each reference's contact sheet.
+        source: the settings file read, ``None`` for defaults.
+    """
+
+    category: str
+    shots: int = 5
+    per_shape: int = 40
+    seed: int = 0
+    blend: float = 0.1
+    min_quality: float = 0.05
+    max_redraws: int = 10
+    sheet: int = 15
+    decompose: DecomposeConfig = field(default_factory=DecomposeConfig)
+    train: TrainSettings = field(default_factory=TrainSettings)
+    sync: SyncConfig = field(default_factory=SyncConfig)
+    validate: ValidateConfig = field(default_factory=ValidateConfig)
+    source: str | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def pipelines_dir() -> Path | None:
+    """The folder of category files: inside the installed package, or the repository's pipelines/."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here / "pipelines", here.parent / "pipelines"):
+        if candidate.is_dir():
+            return candidate
+    return None
+
+
+def _typed(default: Any, value: Any, key: str, path: Path, table: str) -> Any:
+    """``value`` as the type of ``default`` (an int where a float is expected, a list for a tuple)."""
+    def bad() -> ArtiaugError:
+        return ArtiaugError(f"'{key}' = {value!r} is not a {type(default).__name__}", path=path,
+                            element=f"[{table}]", fix=f"write it like the default, {default!r}")
+
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise bad()
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise bad()
+        return float(value)
+    if isinstance(default, int) or default is None:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise bad()
+        return value
+    if isinstance(default, tuple):
+        if not isinstance(value, list) or not all(isinstance(v, int | float) for v in value):
+            raise bad()
+        return tuple(float(v) for v in value)
+    if not isinstance(value, type(default)):
+        raise bad()
+    return value
+
+
+def _table(cls: type, values: dict[str, Any], path: Path, name: str) -> Any:
+    defaults = cls() if name != "augment" else Settings(category="")
+    known = {f.name for f in fields(cls)}
+    typed = {}
+    for key, value in values.items():
+        if key not in known:
+            raise ArtiaugError(f"unknown setting '{key}'", path=path, element=f"[{name}]",
+                               fix=f"use one of {', '.join(sorted(known))}")
+        typed[key] = _typed(getattr(defaults, key), value, key, path, name)
+    try:
+        return typed if name == "augment" else cls(**typed)
+    except ArtiaugError as exc:
+        raise ArtiaugError(str(exc), path=path, element=f"[{name}]", fix="see the settings in the README") from exc
+
+
+def load_settings(category: str, path: Path | None = None, **overrides: Any) -> Settings:
+    """Settings of ``category``: ``path`` (or ``pipelines/<category>.toml`` when it exists) over defaults,
+    then ``overrides`` (augment-level fields given on the command line; ``None`` values ignored)."""
+    if path is None:
+        folder = pipelines_dir()
+        found = [p for p in folder.glob("*.toml") if p.stem.lower() == category.lower()] if folder else []
+        path = found[0] if found else None
+    settings = Settings(category=category)
+    if path is not None:
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise ArtiaugError(f"cannot read settings ({exc.strerror or exc})", path=path,
+                               fix="check the path") from exc
+        except tomllib.TOMLDecodeError as exc:
+            raise ArtiaugError(f"not valid TOML ({exc})", path=path, fix="fix the syntax") from exc
+        tables = {"decompose": DecomposeConfig, "train": TrainSettings, "sync": SyncConfig,
+                  "validate": ValidateConfig}
+        for key in data:
+            if key not in (*tables, "augment"):
+                raise ArtiaugError(f"unknown table [{key}]", path=path, element=f"[{key}]",
+                                   fix=f"use {', '.join(['augment', *tables])}")
+        change: dict[str, Any] = {"source": str(path)}
+        for key, cls in tables.items():
+            if key in data:
+                change[key] = _table(cls, data[key], path, key)
+        top = {k: v for k, v in data.get("augment", {}).items()}
+        for key in top:
+            if key in ("category", "source", *tables):
+                raise ArtiaugError(f"'{key}' cannot be set here", path=path, element="[augment]",
+                                   fix="set it on the command line or in its own table")
+        change.update(_table(Settings, top, path, "augment"))
+        settings = replace(settings, **change)
+    settings = replace(settings, **{k: v for k, v in overrides.items() if v is not None})
+    if settings.shots < 2 or settings.per_shape < 1:
+        raise ArtiaugError(f"shots {settings.shots}, per_shape {settings.per_shape}", element="--shots/--per-shape",
+                           fix="use at least 2 shots and 1 sample per shape")
+    return settings

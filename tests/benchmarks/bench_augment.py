@@ -1,0 +1,73 @@
+"""Benchmark of ``augment`` on the shared Scissors (``make bench``).
+
+The whole run from a cold work folder and an empty piece cache (CoACD runs on
+every link): the four shared Scissors as shots, 40 samples each. Records the
+time of each stage and in all (goal: under 10 minutes), the per-sample time of
+sampling + composing + exporting (median, goal under 0.3 s) and of validation,
+the share of samples that load in MuJoCo and pass the sweep, why the others
+were rejected, and the peak memory of the process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from artiaug.generate import augment
+from artiaug.settings import load_settings
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--data", type=Path, required=True, help="PartNet-Mobility dataset/ folder")
+    parser.add_argument("--out", type=Path, required=True, help="JSON file to write")
+    parser.add_argument("--category", default="Scissors")
+    args = parser.parse_args()
+    settings = load_settings(args.category)
+    with tempfile.TemporaryDirectory(prefix="artiaug-bench-") as tmp:
+        os.environ["ARTIAUG_CACHE"] = str(Path(tmp) / "cache")
+        start = time.perf_counter()
+        summary = augment(args.data, args.category, Path(tmp) / "out", settings, work=Path(tmp) / "work",
+                          device="cpu")
+        total = time.perf_counter() - start
+        samples = json.loads((Path(tmp) / "out" / "report.json").read_text())["samples"]
+        textured = sum(any((Path(s["path"]) / "images").glob("*")) for s in samples if s["passed"])
+    make = [s["seconds_compose"] + s["seconds_export"] for s in samples]
+    result = {
+        "benchmark": f"augment {args.category}: cold work folder and piece cache, "
+                     f"{len(summary.shots)} shots x {settings.per_shape} samples",
+        "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
+                    "cpus": os.cpu_count()},
+        "shots": summary.shots,
+        "total_s": round(total, 1),
+        "stage_s": {k: round(v, 1) for k, v in summary.stage_seconds.items()},
+        "attempted": summary.attempted,
+        "passed": summary.passed,
+        "pass_share": round(summary.passed / max(summary.attempted, 1), 3),
+        "rejected_by": summary.reasons,
+        "passed_with_textures": textured,
+        "per_sample_s": {"sample_compose_export_median": round(float(np.median(make)), 3),
+                         "sample_compose_export_p95": round(float(np.percentile(make, 95)), 3),
+                         "validate_median": round(float(np.median([s["seconds_validate"] for s in samples])), 3)},
+        "per_reference": {ref: {"attempted": sum(s["reference"] == ref for s in samples),
+                                "passed": sum(s["reference"] == ref and s["passed"] for s in samples)}
+                          for ref in summary.shots},
+        "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+        "peak_rss_children_mb": round(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024, 1),
+        "goals": {"total_under_600_s": total < 600,
+                  "sample_compose_export_under_0.3_s": float(np.median(make)) < 0.3},
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()

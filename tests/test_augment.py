@@ -1,0 +1,96 @@
+"""End to end on procedural demo data: every stage, resumption, and the guarantees of the output folder."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from artiaug.cli import app
+from artiaug.io.dataset import load_object
+from artiaug.validate import validate_asset
+
+runner = CliRunner()
+
+TINY = """
+[augment]
+shots = 3
+per_shape = 2
+sheet = 2
+
+[train]
+epochs = 1
+max_pairs = 16
+"""
+
+
+@pytest.fixture(scope="module")
+def augmented(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path, str]:
+    root = tmp_path_factory.mktemp("augment")
+    settings = root / "tiny.toml"
+    settings.write_text(TINY)
+    args = ["augment", "--category", "Scissors", "--out", str(root / "out"), "--work", str(root / "work"),
+            "--settings", str(settings), "--device", "cpu"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    return root, root / "out", root / "work", result.output
+
+
+def test_augment_writes_validated_textured_samples(augmented):
+    _, out, _, output = augmented
+    report = json.loads((out / "report.json").read_text())
+    summary = report["summary"]
+    assert summary["attempted"] == 6 and summary["passed"] + summary["rejected"] == 6
+    assert set(summary["stage_seconds"]) >= {"ingest", "decompose", "train", "sync", "sample"}
+    passed = [s for s in report["samples"] if s["passed"]]
+    assert passed, "no demo sample passed validation"
+    for s in report["samples"]:
+        folder = Path(s["path"])
+        assert folder.is_dir() and (folder.parent.name == "rejected") != s["passed"]
+    for s in passed:
+        folder = Path(s["path"])
+        assert validate_asset(folder).passed
+        assert list((folder / "images").glob("*.png"))
+        assert any("map_Kd" in p.read_text() for p in (folder / "textured_objs").glob("*.mtl"))
+        meta = json.loads((folder / "meta.json").read_text())
+        assert meta["artiaug"]["reference"] == s["reference"] and meta["model_cat"] == "Scissors"
+    resolved = json.loads((out / "settings.json").read_text())
+    assert resolved["shots"] == summary["shots"] and len(resolved["shots"]) == 3
+    assert resolved["settings"]["per_shape"] == 2 and resolved["settings"]["source"].endswith("tiny.toml")
+    sheets = sorted(p.name for p in (out / "contact_sheets").glob("*.png"))
+    assert sheets == sorted(f"{s}.png" for s in resolved["shots"])
+    assert "samples pass" in " ".join(output.split())
+
+
+def test_samples_are_new_shapes_with_the_reference_topology(augmented):
+    _, out, work, _ = augmented
+    report = json.loads((out / "report.json").read_text())
+    ingest = json.loads((work / "ingest.json").read_text())
+    folders = {o["object_id"]: Path(o["folder"]) for o in ingest["objects"]}
+    for s in report["samples"]:
+        sample, reference = load_object(Path(s["path"])), load_object(folders[s["reference"]])
+        a, b = sample.all_vertices(), reference.all_vertices()
+        assert a.shape == b.shape  # topology kept: same vertices, faces and UVs
+        assert np.abs(a - b).max() > 1e-4 * reference.bbox_diagonal()  # but not the same shape
+        assert [j.type for j in sample.joints] == [j.type for j in reference.joints]
+
+
+def test_synchronization_reproduces_every_shot(augmented):
+    _, _, work, _ = augmented
+    sync = json.loads((work / "sync.json").read_text())
+    assert len(sync["references"]) == 3
+    for r in sync["references"]:
+        assert r["converged"] and r["code_dim"] == 3 and r["residual_max"] < 1e-6
+
+
+def test_a_second_run_resumes_and_other_settings_are_refused(augmented):
+    root, out, work, _ = augmented
+    before = json.loads((out / "report.json").read_text())["samples"]
+    args = ["augment", "--category", "Scissors", "--out", str(out), "--work", str(work),
+            "--settings", str(root / "tiny.toml"), "--device", "cpu"]
+    again = runner.invoke(app, args)
+    assert again.exit_code == 0, again.output
+    assert json.loads((out / "report.json").read_text())["samples"] == before
+    other = runner.invoke(app, [*args, "--per-shape", "3"])
+    assert other.exit_code == 2 and "other settings" in " ".join(other.output.split())

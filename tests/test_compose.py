@@ -1,0 +1,133 @@
+import numpy as np
+import pytest
+
+from artiaug.compose import blend_weights, compose, layout, piece_field, scaling_displacements
+from artiaug.decompose.convex import link_mesh
+from artiaug.deform.cage import fit_cage
+from artiaug.demo import make_demo_asset
+from artiaug.demo.texture import write_texture
+from artiaug.simready import Hull, convex_hull
+
+
+def _pieces(asset, split: bool = True) -> tuple[list[Hull], list[str]]:
+    """Convex pieces per link: each link cut in two along its longest axis (so fields must blend)."""
+    pieces, owner = [], []
+    for name in asset.links:
+        mesh = link_mesh(asset, name)
+        if not len(mesh.faces):
+            continue
+        v = mesh.vertices
+        axis = int(np.argmax(np.ptp(v, axis=0)))
+        cut = np.median(v[:, axis])
+        halves = [v[v[:, axis] <= cut], v[v[:, axis] >= cut]] if split else [v]
+        for half in halves:
+            if len(half) >= 4:
+                pieces.append(convex_hull(half, 1e-3))
+                owner.append(name)
+    return pieces, owner
+
+
+@pytest.fixture(scope="module", params=["Scissors", "StorageFurniture"])
+def demo(request, tmp_path_factory: pytest.TempPathFactory):
+    rng = np.random.default_rng(3)
+    texture = write_texture(tmp_path_factory.mktemp("tex") / "t.png", rng)
+    asset = make_demo_asset(request.param, rng, texture)
+    pieces, owner = _pieces(asset)
+    lay = layout(asset, pieces, owner)
+    cages = []
+    for hull in pieces:  # cages in metres, like the sync artefact's
+        centre, scale = hull.vertices.mean(axis=0), float(np.ptp(hull.vertices, axis=0).max())
+        cage = fit_cage(Hull((hull.vertices - centre) / scale, hull.faces))
+        cages.append(cage.vertices * scale + centre)
+    cages = np.stack(cages)
+    return asset, lay, cages, piece_field(lay, cages, cage.faces)
+
+
+def _vertices(asset) -> np.ndarray:
+    return np.concatenate([v.mesh.vertices for link in asset.links.values() for v in link.visuals])
+
+
+def test_zero_deformation_gives_back_the_object(demo):
+    asset, lay, _, _ = demo
+    again, pieces = compose(lay, [np.zeros_like(p.points) for p in lay.parts])
+    np.testing.assert_allclose(_vertices(again), _vertices(asset))
+    for a, b in zip(asset.joints, again.joints, strict=True):
+        np.testing.assert_allclose(a.origin, b.origin, atol=1e-12)
+        assert (a.lower, a.upper) == (b.lower, b.upper)
+    assert len(pieces) == len(lay.pieces)
+
+
+def test_blend_is_a_partition_of_unity_led_by_the_holding_piece(demo):
+    _, lay, _, _ = demo
+    for pp in lay.parts:
+        ids = sorted(pp.piece_rows)
+        w = blend_weights(pp.points, [lay.pieces[m] for m in ids], 0.01)
+        np.testing.assert_allclose(w.sum(axis=1), 1.0)
+        for j, m in enumerate(ids):
+            inside = pp.piece_rows[m]
+            assert (w[inside, j] > 0).all()
+
+
+def test_a_linear_cage_deformation_moves_every_point_exactly_no_seams(demo):
+    _, lay, cages, field = demo
+    a = np.array([[1.2, 0.1, 0.0], [-0.05, 0.9, 0.1], [0.0, 0.2, 1.1]])
+    t = np.array([0.01, -0.02, 0.03])
+    offsets = cages @ a.T + t - cages  # every cage follows x -> A x + t
+    for pp, disp in zip(lay.parts, field.displacements(offsets), strict=True):
+        # linear precision of the coordinates and partition of unity of the blend: exact everywhere,
+        # including where two pieces' fields meet
+        np.testing.assert_allclose(pp.points + disp, pp.points @ a.T + t, atol=1e-9)
+
+
+def test_child_parts_stay_attached_at_their_pivot(demo):
+    asset, lay, _, _ = demo
+    rng = np.random.default_rng(0)
+    shifts = [rng.normal(scale=0.01, size=3) for _ in lay.parts]
+    moved, _ = compose(lay, [np.broadcast_to(s, p.points.shape) for s, p in zip(shifts, lay.parts, strict=True)])
+    before, after = asset.link_transforms(), moved.link_transforms()
+    for joint in asset.movable_joints():
+        # the child's frame (on its axis) moved as the root part did: attached, axis direction kept
+        np.testing.assert_allclose(after[joint.child][:3, 3] - before[joint.child][:3, 3], shifts[0], atol=1e-12)
+        np.testing.assert_allclose(after[joint.child][:3, :3], before[joint.child][:3, :3])
+    np.testing.assert_allclose(_vertices(moved), _vertices(asset) + shifts[0], atol=1e-12)
+
+
+def test_scaling_moves_joints_and_scales_prismatic_travel(demo):
+    asset, lay, _, _ = demo
+    factors = {name: np.array([1.2, 0.9, 1.1]) for name in asset.links}
+    moved, pieces = compose(lay, scaling_displacements(lay, factors))
+    for a, b in zip(asset.joints, moved.joints, strict=True):
+        if a.type == "prismatic":
+            axis = np.abs(asset.link_transforms()[a.child][:3, :3] @ a.axis)
+            expected = float(axis @ factors[a.child])  # the drawer's extent along its (axis-aligned) travel
+            assert b.upper - b.lower == pytest.approx((a.upper - a.lower) * expected, rel=1e-6)
+        else:
+            assert (a.lower, a.upper) == (b.lower, b.upper)
+    body = next(n for n in lay.parts[0].part.links if asset.links[n].visuals)  # a link of the root part
+    verts = np.concatenate([v.mesh.vertices for v in asset.links[body].visuals])
+    centre = (verts.min(0) + verts.max(0)) / 2
+    new = np.concatenate([v.mesh.vertices for v in moved.links[body].visuals])
+    np.testing.assert_allclose(new, centre + (verts - centre) * factors[body], atol=1e-12)
+    assert all(np.isfinite(p.vertices).all() for p in pieces)
+
+
+def test_normals_follow_the_deformed_surface(demo):
+    asset, lay, cages, field = demo
+    rot = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    moved, _ = compose(lay, field.displacements(cages @ rot.T - cages))
+    link = next(n for n in asset.links if asset.links[n].visuals)
+    old, new = asset.links[link].visuals[0].mesh, moved.links[link].visuals[0].mesh
+    if len(old.normals):
+        np.testing.assert_allclose(np.linalg.norm(new.normals, axis=1), 1.0, atol=1e-9)
+        np.testing.assert_array_equal(new.uvs, old.uvs)
+        np.testing.assert_array_equal(new.faces, old.faces)
+
+
+def test_layout_rows_cover_visuals_pieces_and_origins(demo):
+    asset, lay, _, _ = demo
+    total_visual = sum(len(v.mesh.vertices) for link in asset.links.values() for v in link.visuals)
+    assert sum(s.stop - s.start for p in lay.parts for s in p.visual_rows.values()) == total_visual
+    assert sorted(m for p in lay.parts for m in p.piece_rows) == list(range(len(lay.pieces)))
+    for p in lay.parts:
+        for link, row in p.origin_rows.items():
+            np.testing.assert_array_equal(p.points[row], lay.frames[link][:3, 3])

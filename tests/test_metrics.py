@@ -1,0 +1,67 @@
+import numpy as np
+import pytest
+
+from artiaug.metrics import chamfer_matrix, coverage, jsd, mmd, normalise, one_nna, score
+
+
+def _shape(rng: np.random.Generator, size: np.ndarray, count: int = 512) -> np.ndarray:
+    """Surface-ish points of a box of the given (3,) size, normalised."""
+    points = rng.uniform(-0.5, 0.5, size=(count, 3))
+    face = rng.integers(0, 3, count)
+    points[np.arange(count), face] = np.sign(points[np.arange(count), face]) * 0.5
+    return normalise(points * size)
+
+
+@pytest.fixture(scope="module")
+def family():
+    rng = np.random.default_rng(0)
+    sizes = rng.uniform(0.5, 1.5, size=(12, 3))
+    return rng, [_shape(rng, s) for s in sizes]
+
+
+def test_normalised_clouds_have_a_unit_diagonal_and_centre():
+    pts = normalise(np.random.default_rng(1).normal(size=(500, 3)) * [3.0, 1.0, 0.2] + 7.0)
+    assert np.linalg.norm(pts.max(0) - pts.min(0)) == pytest.approx(1.0)
+    np.testing.assert_allclose((pts.max(0) + pts.min(0)) / 2, 0.0, atol=1e-12)
+
+
+def test_identical_sets_score_perfectly(family):
+    rng, shapes = family
+    s = score(shapes, shapes, rng)
+    assert s.mmd == pytest.approx(0.0, abs=1e-12) and s.cov == 1.0 and s.jsd == pytest.approx(0.0, abs=1e-12)
+
+
+def test_collapsed_samples_cover_little_and_miss_more(family):
+    rng, shapes = family
+    test, train = shapes[:8], shapes[8:]
+    diverse = score(train, test, rng)
+    collapsed = score([train[0]] * 4, test, rng)
+    assert collapsed.cov == pytest.approx(1 / 8) and collapsed.cov < diverse.cov
+    assert collapsed.mmd >= diverse.mmd
+
+
+def test_mmd_grows_as_samples_drift(family):
+    _, shapes = family
+    test = shapes[:6]
+    values = []
+    for stretch in (1.0, 1.3, 1.8):
+        drifted = [normalise(s * [stretch, 1.0, 1.0 / stretch]) for s in test]
+        values.append(mmd(chamfer_matrix(drifted, test)))
+    assert values[0] == pytest.approx(0.0, abs=1e-12) and values[0] < values[1] < values[2]
+
+
+def test_one_nna_is_half_for_the_same_distribution_and_one_for_a_separate_one():
+    rng = np.random.default_rng(5)
+    a = [_shape(rng, rng.uniform(0.5, 1.5, 3)) for _ in range(16)]
+    b = [_shape(rng, rng.uniform(0.5, 1.5, 3)) for _ in range(16)]
+    far = [_shape(rng, np.array([1.0, 1.0, 0.05]) * rng.uniform(0.9, 1.1, 3)) for _ in range(16)]
+    same = one_nna(chamfer_matrix(a, a), chamfer_matrix(b, b), chamfer_matrix(a, b))
+    apart = one_nna(chamfer_matrix(far, far), chamfer_matrix(b, b), chamfer_matrix(far, b))
+    assert 0.3 <= same <= 0.7 and apart == 1.0
+
+
+def test_jsd_and_coverage_bounds(family):
+    _, shapes = family
+    flat = [normalise(s * [1.0, 1.0, 0.01]) for s in shapes]
+    assert 0.0 < jsd(flat, shapes) <= 1.0
+    assert coverage(chamfer_matrix(shapes[:3], shapes)) <= 3 / len(shapes)
