@@ -291,13 +291,14 @@ def _stages() -> Iterator[Callable[[str, int | None], Callable[[str], None]]]:
     """One progress bar per stage, kept on screen when the stage is done."""
     with Progress(TextColumn("{task.description:<10} [bold]{task.fields[item]}"), BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn(), console=console) as bar:
-        current: list[Any] = []
+        def finish() -> None:  # a stage that skipped its work still shows as done
+            if bar.tasks:
+                last = bar.tasks[-1]
+                bar.update(last.id, completed=last.total or 1, total=last.total or 1, item="")
 
         def start(stage: str, total: int | None) -> Callable[[str], None]:
-            if current:
-                bar.update(current[-1], completed=bar.tasks[-1].total or 1, total=bar.tasks[-1].total or 1, item="")
+            finish()
             task = bar.add_task(stage, total=total, item="")
-            current.append(task)
 
             def step(item: str) -> None:
                 bar.update(task, item=item)
@@ -306,8 +307,7 @@ def _stages() -> Iterator[Callable[[str, int | None], Callable[[str], None]]]:
             return step
 
         yield start
-        if current:
-            bar.update(current[-1], completed=bar.tasks[-1].total or 1, total=bar.tasks[-1].total or 1, item="")
+        finish()
 
 
 def _members(work: Path) -> list[str]:

@@ -60,3 +60,18 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path):
     assert "error:" in result.output and "Traceback" not in result.output
     assert "joint 'hinge' <limit>" in " ".join(result.output.split())
     assert not (tmp_path / "out").exists()
+
+
+def test_augment_bad_input_is_one_line_and_writes_nothing(tmp_path: Path):
+    (tmp_path / "empty").mkdir()
+    for args in (["augment", str(tmp_path / "empty"), "--category", "Scissors"],
+                 ["augment", "--category", "Laptop"]):  # no demo objects of that category
+        result = runner.invoke(app, [*args, "--out", str(tmp_path / "out"), "--work", str(tmp_path / "work")])
+        assert result.exit_code == 2, result.output
+        assert "error:" in result.output and "Traceback" not in result.output
+        assert not (tmp_path / "out").exists()
+    one = tmp_path / "one"
+    runner.invoke(app, ["demo-data", str(one), "--category", "Scissors", "--count", "1"])
+    result = runner.invoke(app, ["augment", str(one), "--category", "Scissors", "--out", str(tmp_path / "out"),
+                                 "--work", str(tmp_path / "work")])
+    assert result.exit_code == 2 and "at least two objects" in " ".join(result.output.split())
