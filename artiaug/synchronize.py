@@ -117,6 +117,9 @@ def synchronize(bases: np.ndarray, y: np.ndarray, config: SyncConfig | None = No
         _, _, vt = np.linalg.svd(stacked.T, full_matrices=False)
         codes = vt[:d].T * np.sqrt(n)  # (n, D), whitened
     out = Synchronization(np.zeros((m, k, d)), codes)
+    if not np.abs(stacked).max() > 0:  # nothing moves (e.g. every fit fell back to no deformation): S = 0
+        out.energy, out.converged, out.residual = [0.0], True, np.zeros((n, m))
+        return out
     for _ in range(config.iterations):
         # S-step: S_m = Y_m Z^+ (ridge-regularised), exact for any W_m
         gram = codes.T @ codes

@@ -60,3 +60,10 @@ def test_code_model_is_regularised_and_seeded():
     b = model.sample(2000, np.random.default_rng(3))
     np.testing.assert_array_equal(a, b)
     np.testing.assert_allclose(a.mean(axis=0), model.weights @ model.means, atol=0.15)
+
+
+def test_no_deformation_at_all_gives_zero_maps_not_nan():
+    bases, y = _problem()
+    out = synchronize(bases, np.zeros_like(y))
+    assert np.isfinite(out.codes).all() and not out.maps.any() and out.converged
+    np.testing.assert_array_equal(out.coefficients(out.codes[0]), 0.0)
