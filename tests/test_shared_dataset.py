@@ -141,12 +141,16 @@ def test_shared_scissors_augment_makes_valid_textured_new_shapes(shared_dataset:
     assert summary.shots == ["10449", "10495", "11080", "11100"] and summary.attempted == 20
     assert summary.passed >= 10, summary.reasons
     samples = json.loads((tmp_path / "out" / "report.json").read_text())["samples"]
+    textured = 0
     for s in samples:
         if s["passed"]:
             folder = Path(s["path"])
-            assert list((folder / "images").glob("*")), "textures are exported"
+            if list((shared_dataset / s["reference"] / "images").glob("*")):  # 10449 is the textured one
+                assert list((folder / "images").glob("*")), "textures are exported"
+                textured += 1
             reference = load_object(shared_dataset / s["reference"])
             sample = load_object(folder)
             assert sample.all_vertices().shape == reference.all_vertices().shape
             moved = abs(sample.all_vertices() - reference.all_vertices()).max()
             assert moved > 1e-3 * reference.bbox_diagonal(), "a new shape, not a copy"
+    assert textured, "no passing sample of the textured reference"
