@@ -87,13 +87,13 @@ class Evaluation:
 
 
 def _clouds(folders: list[Path], seed: int, progress: Callable[[str], None] | None = None) -> list[np.ndarray]:
-    from artiaug.generate import _rng
+    from artiaug.generate import seeded_rng
 
     out = []
     for folder in folders:
         if progress:
             progress(folder.name)
-        out.append(object_cloud(load_object(folder), POINTS, _rng(seed, "cloud", folder.name)))
+        out.append(object_cloud(load_object(folder), POINTS, seeded_rng(seed, "cloud", folder.name)))
     return out
 
 

@@ -54,7 +54,9 @@ MODES = ("synchronized", "independent", "scaling")
 Progress = Callable[[str], None]
 
 
-def _rng(seed: int, *keys: str | int) -> np.random.Generator:
+def seeded_rng(seed: int, *keys: str | int) -> np.random.Generator:
+    """A generator drawn from ``seed`` and ``keys`` (names, indices): the same keys give the same
+    stream whatever ran before, so a resumed run draws what a whole run would have."""
     return np.random.default_rng([seed, *(zlib.crc32(str(k).encode()) for k in keys)])
 
 
@@ -231,7 +233,7 @@ def sync(work: Path, members: list[str], config: SyncConfig | None = None, *, we
         if progress:
             progress(ref)
         start = time.perf_counter()
-        rng = _rng(seed, "sync", ref)
+        rng = seeded_rng(seed, "sync", ref)
         prepared = [prepare_piece(h, network.config.points, rng) for h in items[ref].pieces]
         bases = predict_bases(network, prepared, dev)
         k = network.config.bases
@@ -458,7 +460,7 @@ def sample(work: Path, references: dict[str, Path], out: Path, settings: Setting
                 continue
             gen = gen or Generator.build(lay, reference, mode, settings)
             start = time.perf_counter()
-            rng = _rng(settings.seed, mode, ref_id, k)
+            rng = seeded_rng(settings.seed, mode, ref_id, k)
             drawn, redraws, shrink = gen.draw_valid(rng, settings.max_redraws)
             asset, pieces = compose(lay, drawn.displacements, settings.decompose.min_thickness,
                                     name=f"{lay.asset.name}_{k:03d}", limits=drawn.limits)

@@ -123,7 +123,7 @@ def write_object_pieces(work: Path, item: ObjectPieces) -> Path:
     """Write ``pieces/<object_id>.npz`` under ``work``."""
     path = Path(work) / PIECES_DIR / f"{item.object_id}.npz"
     save_npz(path, links=np.array(item.links, dtype=str), piece_link=item.piece_link, **_pack(item.pieces),
-          samples=item.samples, sample_link=item.sample_link, sample_labels=item.sample_labels.astype(str))
+             samples=item.samples, sample_link=item.sample_link, sample_labels=item.sample_labels.astype(str))
     return path
 
 
@@ -166,9 +166,9 @@ def write_correspondence(work: Path, item: PairCorrespondence) -> Path:
     sizes = [len(i) for i in item.indices]
     path = Path(work) / CORRESPONDENCE_DIR / item.reference / f"{item.other}.npz"
     save_npz(path, pieces=item.pieces,
-          indices=np.concatenate(item.indices) if item.indices else np.zeros(0, dtype=np.int64),
-          offsets=np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64), primary=item.primary,
-          transforms=item.transforms)
+             indices=np.concatenate(item.indices) if item.indices else np.zeros(0, dtype=np.int64),
+             offsets=np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64), primary=item.primary,
+             transforms=item.transforms)
     return path
 
 
