@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from artiaug.asset import Asset
-from artiaug.decompose.convex import DecomposeConfig, cache_key, decompose_mesh, link_mesh, sample_surface
+from artiaug.decompose.convex import DecomposeConfig, LinkMesh, cache_key, decompose_mesh, link_mesh, sample_surface
 from artiaug.decompose.correspond import Box, best_mirror, majority, own_piece, part_label, refine_affine, transfer
 from artiaug.errors import ArtiaugError, DatasetError
 from artiaug.ingest import Group, build_groups, parts
@@ -120,7 +120,8 @@ def ingest(data: Path, category: str, work: Path, progress: Progress | None = No
 
 @dataclass
 class LinkPieces:
-    """The convex pieces of one link (object frame at rest), their cache key, and how they were obtained."""
+    """The convex pieces of one link (object frame at rest), their cache key, how they were obtained,
+    and the link's welded mesh they were cut from."""
 
     object_id: str
     link: str
@@ -129,6 +130,7 @@ class LinkPieces:
     seconds: float
     cached: bool
     key: str
+    mesh: LinkMesh = field(repr=False)
 
 
 def _run_coacd(vertices: np.ndarray, faces: np.ndarray, config: DecomposeConfig,
@@ -149,7 +151,7 @@ def link_pieces(assets: list[Asset], config: DecomposeConfig, jobs: int | None =
     from multiprocessing import get_context
 
     done: list[LinkPieces] = []
-    todo: list[tuple[Asset, str, np.ndarray, np.ndarray, float, str]] = []
+    todo: list[tuple[Asset, str, np.ndarray, np.ndarray, float, str, LinkMesh]] = []
     for asset in assets:
         diagonal = asset.bbox_diagonal()
         for name in asset.links:
@@ -159,18 +161,18 @@ def link_pieces(assets: list[Asset], config: DecomposeConfig, jobs: int | None =
             key = cache_key(mesh.vertices, mesh.faces, config, diagonal)
             cached = read_cached(key)
             if cached is not None:
-                done.append(LinkPieces(asset.object_id, name, len(mesh.faces), cached, 0.0, True, key))
+                done.append(LinkPieces(asset.object_id, name, len(mesh.faces), cached, 0.0, True, key, mesh))
                 if progress:
                     progress(f"{asset.object_id}/{name}")
             else:
-                todo.append((asset, name, mesh.vertices, mesh.faces, diagonal, key))
+                todo.append((asset, name, mesh.vertices, mesh.faces, diagonal, key, mesh))
     todo.sort(key=lambda t: -len(t[3]))
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
 
     def finish(item: tuple, pieces: list[Hull], seconds: float) -> None:
-        asset, name, _, faces, _, key = item
+        asset, name, _, faces, _, key, mesh = item
         write_cached(key, pieces)
-        done.append(LinkPieces(asset.object_id, name, len(faces), pieces, seconds, False, key))
+        done.append(LinkPieces(asset.object_id, name, len(faces), pieces, seconds, False, key, mesh))
         if progress:
             progress(f"{asset.object_id}/{name}")
 
@@ -254,15 +256,15 @@ class DecomposeSummary:
 def _object_pieces(asset: Asset, found: list[LinkPieces], config: DecomposeConfig) -> ObjectPieces:
     """The decompose artefact of one object: its pieces and seeded surface samples per link."""
     links = [name for name in asset.links if asset.links[name].visuals]
-    by_link = {lp.link: lp.pieces for lp in found if lp.object_id == asset.object_id}
+    mine = {lp.link: lp for lp in found if lp.object_id == asset.object_id}  # links with faces
     pieces, piece_link, samples, sample_link, labels = [], [], [], [], []
     for i, name in enumerate(links):
-        mesh = link_mesh(asset, name)
-        for hull in by_link.get(name, []):
+        if name not in mine:
+            continue
+        mesh = mine[name].mesh
+        for hull in mine[name].pieces:
             pieces.append(hull)
             piece_link.append(i)
-        if not len(mesh.faces):
-            continue
         rng = np.random.default_rng([config.seed, zlib.crc32(f"{asset.object_id}/{name}".encode())])
         points, face = sample_surface(mesh.vertices, mesh.faces, config.samples, rng)
         names = np.array([part_label(n) or "" for n in mesh.visual_names], dtype=str)

@@ -84,8 +84,10 @@ def own_piece(points: np.ndarray, pieces: list[Hull]) -> np.ndarray:
 MIRRORS = np.array([[sx, sy, sz] for sx in (1, -1) for sy in (1, -1) for sz in (1, -1)], dtype=np.float64)
 
 
-def chamfer(a: np.ndarray, b: np.ndarray) -> float:
-    """Mean nearest-neighbour distance from (N, 3) ``a`` to (M, 3) ``b`` and back, halved."""
+def overlay_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Mean nearest-neighbour distance from (N, 3) ``a`` to (M, 3) ``b`` and back, halved (not squared:
+    how well two normalised parts overlay, for choosing a reflection; the squared Chamfer
+    distance of the deformation stages is :func:`artiaug.deform.fit.chamfer`)."""
     from scipy.spatial import cKDTree
 
     return 0.5 * float(cKDTree(b).query(a)[0].mean() + cKDTree(a).query(b)[0].mean())
@@ -103,7 +105,7 @@ def best_mirror(reference: np.ndarray, target: np.ndarray, prefer_identity: floa
     rng = np.random.default_rng(0)
     a = reference[rng.permutation(len(reference))[:limit]]
     b = target[rng.permutation(len(target))[:limit]]
-    costs = np.array([chamfer(a, b * m) for m in MIRRORS])
+    costs = np.array([overlay_distance(a, b * m) for m in MIRRORS])
     best = int(costs.argmin())
     return MIRRORS[best] if costs[best] < (1 - prefer_identity) * costs[0] else MIRRORS[0]
 
