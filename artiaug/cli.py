@@ -31,6 +31,12 @@ app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Generate simulator-ready articulated objects from a few PartNet-Mobility examples.")
 console = Console(stderr=True)
 
+WorkOption = Annotated[Path | None, typer.Option("--work", help="Work folder [default: work/<Category>].")]
+CategoryOption = Annotated[str | None, typer.Option("--category", help="Category, to find work/<Category>.")]
+SettingsOption = Annotated[Path | None, typer.Option("--settings",
+                                                     help="Settings file [default: pipelines/<category>.toml].")]
+DeviceOption = Annotated[str, typer.Option("--device", help="auto (a GPU when present), cpu or cuda.")]
+
 
 @app.callback()
 def main(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Show debug logging.")] = False) -> None:
@@ -75,7 +81,7 @@ def _progress(label: str, total: int | None) -> Iterator[Callable[[str], None]]:
 def ingest(
     data: Annotated[Path, typer.Argument(help="PartNet-Mobility dataset/ folder or one object folder.")],
     category: Annotated[str, typer.Option(help="Category to take (meta.json model_cat).")],
-    work: Annotated[Path | None, typer.Option(help="Work folder [default: work/<Category>].")] = None,
+    work: WorkOption = None,
 ) -> None:
     """Read a category's objects, group them by kinematic structure and match their links."""
     work = work or pipeline.default_work(category)
@@ -112,8 +118,8 @@ def _work(work: Path | None, category: str | None) -> Path:
 @app.command()
 @_command
 def decompose(
-    work: Annotated[Path | None, typer.Option(help="Work folder [default: work/<Category>].")] = None,
-    category: Annotated[str | None, typer.Option(help="Category, to find work/<Category>.")] = None,
+    work: WorkOption = None,
+    category: CategoryOption = None,
     threshold: Annotated[float, typer.Option(help="CoACD concavity threshold; lower is finer.")] = 0.05,
     max_pieces: Annotated[int, typer.Option(min=1, help="Most convex pieces per link.")] = 16,
     jobs: Annotated[int | None, typer.Option(min=1, help="Worker processes [default: one per CPU].")] = None,
@@ -219,7 +225,7 @@ def pretrain(
     per_category: Annotated[int, typer.Option(min=1, help="Most piece pairs per dataset category.")] = 100,
     epochs: Annotated[int, typer.Option(min=1)] = 20,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
-    device: Annotated[str, typer.Option(help="auto (a GPU when present), cpu or cuda.")] = "auto",
+    device: DeviceOption = "auto",
 ) -> None:
     """Train the basis network from scratch on the transfer corpus."""
     from artiaug.deform.train import TrainConfig
@@ -237,12 +243,12 @@ def pretrain(
 @app.command()
 @_command
 def train(
-    work: Annotated[Path | None, typer.Option(help="Work folder [default: work/<Category>].")] = None,
-    category: Annotated[str | None, typer.Option(help="Category, to find work/<Category>.")] = None,
+    work: WorkOption = None,
+    category: CategoryOption = None,
     weights: Annotated[Path | None, typer.Option(help="Starting weights [default: the shipped ones].")] = None,
     epochs: Annotated[int, typer.Option(min=1)] = 8,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
-    device: Annotated[str, typer.Option(help="auto (a GPU when present), cpu or cuda.")] = "auto",
+    device: DeviceOption = "auto",
 ) -> None:
     """Fine-tune the basis network on the decomposed pieces of a work folder."""
     from dataclasses import replace
@@ -324,11 +330,11 @@ def _members(work: Path) -> list[str]:
 @app.command()
 @_command
 def sync(
-    work: Annotated[Path | None, typer.Option(help="Work folder [default: work/<Category>].")] = None,
-    category: Annotated[str | None, typer.Option(help="Category, to find work/<Category>.")] = None,
-    settings: Annotated[Path | None, typer.Option(help="Settings file [default: pipelines/<category>.toml].")] = None,
+    work: WorkOption = None,
+    category: CategoryOption = None,
+    settings: SettingsOption = None,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
-    device: Annotated[str, typer.Option(help="auto (a GPU when present), cpu or cuda.")] = "auto",
+    device: DeviceOption = "auto",
 ) -> None:
     """Per-piece coefficients towards every shot, synchronized into global codes, and their Gaussian mixture."""
     from artiaug.generate import SYNC_FILE
@@ -366,14 +372,14 @@ def _sample_table(title: str, records: list) -> None:
 @app.command()
 @_command
 def sample(
-    work: Annotated[Path | None, typer.Option(help="Work folder [default: work/<Category>].")] = None,
-    category: Annotated[str | None, typer.Option(help="Category, to find work/<Category>.")] = None,
+    work: WorkOption = None,
+    category: CategoryOption = None,
     out: Annotated[Path | None, typer.Option(help="Output folder [default: out/<Category>].")] = None,
     per_shape: Annotated[int | None, typer.Option(min=1, help="Samples per reference [default: settings].")] = None,
     seed: Annotated[int | None, typer.Option(help="Random seed [default: settings].")] = None,
     mode: Annotated[str, typer.Option(help="synchronized, independent (per-piece codes) or scaling (baseline).")]
     = "synchronized",
-    settings: Annotated[Path | None, typer.Option(help="Settings file [default: pipelines/<category>.toml].")] = None,
+    settings: SettingsOption = None,
 ) -> None:
     """Draw codes, deform every reference, export and validate each sample (failures go to rejected/)."""
     from artiaug.generate import REPORT_FILE
@@ -401,12 +407,12 @@ def augment(
     = None,
     category: Annotated[str, typer.Option(help="Category (meta.json model_cat).")] = "Scissors",
     out: Annotated[Path | None, typer.Option(help="Output folder [default: out/<Category>].")] = None,
-    work: Annotated[Path | None, typer.Option(help="Work folder [default: work/<Category>].")] = None,
+    work: WorkOption = None,
     shots: Annotated[int | None, typer.Option(min=2, help="Training objects [default: settings, 5].")] = None,
     per_shape: Annotated[int | None, typer.Option(min=1, help="Samples per training object [default: 40].")] = None,
     seed: Annotated[int | None, typer.Option(help="Random seed [default: 0].")] = None,
-    settings: Annotated[Path | None, typer.Option(help="Settings file [default: pipelines/<category>.toml].")] = None,
-    device: Annotated[str, typer.Option(help="auto (a GPU when present), cpu or cuda.")] = "auto",
+    settings: SettingsOption = None,
+    device: DeviceOption = "auto",
     force: Annotated[bool, typer.Option(help="Replace an output folder made with other settings.")] = False,
 ) -> None:
     """All stages: ingest, decompose, train, sync, sample (validated), contact sheets, report."""
@@ -445,14 +451,14 @@ def evaluate(
     data: Annotated[Path, typer.Argument(help="PartNet-Mobility dataset/ folder.")],
     category: Annotated[str, typer.Option(help="Category (meta.json model_cat).")],
     out: Annotated[Path | None, typer.Option(help="Output folder [default: out/evaluate/<Category>].")] = None,
-    work: Annotated[Path | None, typer.Option(help="Work folder [default: work/<Category>].")] = None,
+    work: WorkOption = None,
     shots: Annotated[int | None, typer.Option(min=2, help="Training objects; the rest are the test set.")] = None,
     per_shape: Annotated[int | None, typer.Option(min=1, help="Samples per training object.")] = None,
     seeds: Annotated[str, typer.Option(help="Comma-separated seeds to average over.")] = "0,1,2",
     methods: Annotated[str, typer.Option(help="Comma-separated: shots, scaling, independent, ours.")]
     = "shots,scaling,independent,ours",
-    settings: Annotated[Path | None, typer.Option(help="Settings file [default: pipelines/<category>.toml].")] = None,
-    device: Annotated[str, typer.Option(help="auto (a GPU when present), cpu or cuda.")] = "auto",
+    settings: SettingsOption = None,
+    device: DeviceOption = "auto",
 ) -> None:
     """MMD, COV, 1-NNA and JSD of our samples and the baselines against the held-out objects."""
     from artiaug.evaluation import evaluate as run

@@ -106,10 +106,7 @@ def evaluate(data: Path, category: str, out: Path, settings: Settings, *, work: 
     synchronizes, samples and scores anew.
     """
     from artiaug import pipeline
-    from artiaug.generate import sample, split, sync, train_shots
-
-    def quiet(stage: str, total: int | None) -> Callable[[str], None]:
-        return lambda item: None
+    from artiaug.generate import fit_shots, quiet, sample, split, sync
 
     for method in methods:
         if method not in METHODS:
@@ -125,9 +122,7 @@ def evaluate(data: Path, category: str, out: Path, settings: Settings, *, work: 
         raise ArtiaugError(f"no held-out objects of '{category}' left after {len(shots)} shots", path=data,
                            element="--shots", fix="use fewer shots or more objects")
     folders = {r["object_id"]: Path(r["folder"]) for r in ingested["objects"]}
-    links = sum(len(r["links"]) for r in ingested["objects"] if r["object_id"] in shots)
-    pipeline.decompose(work, settings.decompose, progress=stages("decompose", links), members=shots)
-    train_shots(work, shots, settings, device)
+    fit_shots(work, ingested, shots, settings, device, stages)
     test = _clouds([folders[t] for t in test_ids], 0, stages("test clouds", len(test_ids)))
     result = Evaluation(category, shots, test_ids, settings.per_shape, list(seeds))
     for seed in seeds:

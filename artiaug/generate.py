@@ -505,7 +505,8 @@ class AugmentSummary:
 Stages = Callable[[str, int | None], Progress]
 
 
-def _quiet(stage: str, total: int | None) -> Progress:
+def quiet(stage: str, total: int | None) -> Progress:
+    """The :data:`Stages` callback that shows nothing."""
     return lambda item: None
 
 
@@ -546,6 +547,23 @@ def train_shots(work: Path, shots: list[str], settings: Settings, device: str = 
                      progress=progress, provenance={"decompose": fingerprint, "settings": asdict(settings.train)})
 
 
+def fit_shots(work: Path, ingested: dict, shots: list[str], settings: Settings, device: str = "auto",
+              stages: Stages = quiet, epochs: Callable[[int, float], None] | None = None) -> dict[str, float]:
+    """Decompose the shots and fine-tune the bases on them (each skipped when already current);
+    the seconds each took."""
+    from artiaug import pipeline
+
+    times = {}
+    t = time.perf_counter()
+    links = sum(len(r["links"]) for r in ingested["objects"] if r["object_id"] in shots)
+    pipeline.decompose(work, settings.decompose, progress=stages("decompose", links), members=shots)
+    times["decompose"] = time.perf_counter() - t
+    t = time.perf_counter()
+    train_shots(work, shots, settings, device, epochs)
+    times["train"] = time.perf_counter() - t
+    return times
+
+
 def write_sheets(out: Path, references: dict[str, Path], records: list[SampleRecord], count: int) -> list[Path]:
     """One contact sheet per reference: the reference and its first ``count`` samples (rendered headless)."""
     from artiaug.render import RenderError, contact_sheet, framing, render, write_png
@@ -577,7 +595,7 @@ def augment(data: Path | None, category: str, out: Path, settings: Settings, *, 
     """
     from artiaug import pipeline
 
-    stages = stages or _quiet
+    stages = stages or quiet
     work = Path(work) if work else pipeline.default_work(category)
     out = Path(out)
     times: dict[str, float] = {}
@@ -603,13 +621,7 @@ def augment(data: Path | None, category: str, out: Path, settings: Settings, *, 
                                fix="choose another --out, or pass --force to replace it")
         shutil.rmtree(out)
     write_json(out / SETTINGS_FILE, resolved)
-    t = time.perf_counter()
-    links = sum(len(r["links"]) for r in ingested["objects"] if r["object_id"] in shots)
-    pipeline.decompose(work, settings.decompose, progress=stages("decompose", links), members=shots)
-    times["decompose"] = time.perf_counter() - t
-    t = time.perf_counter()
-    train_shots(work, shots, settings, device, epochs)
-    times["train"] = time.perf_counter() - t
+    times.update(fit_shots(work, ingested, shots, settings, device, stages, epochs))
     t = time.perf_counter()
     sync(work, shots, settings.sync, seed=settings.seed, device=device, progress=stages("sync", len(shots)))
     times["sync"] = time.perf_counter() - t

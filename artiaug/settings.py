@@ -108,19 +108,15 @@ def _typed(default: Any, value: Any, key: str, path: Path, table: str) -> Any:
     return value
 
 
-def _table(cls: type, values: dict[str, Any], path: Path, name: str) -> Any:
-    defaults = cls() if name != "augment" else Settings(category="")
-    known = {f.name for f in fields(cls)}
-    typed = {}
-    for key, value in values.items():
+def _values(defaults: Any, values: dict[str, Any], path: Path, name: str) -> dict[str, Any]:
+    """The ``[name]`` table's ``values``, each checked against the field of that name in the
+    dataclass instance ``defaults`` and given its type."""
+    known = {f.name for f in fields(defaults)}
+    for key in values:
         if key not in known:
             raise ArtiaugError(f"unknown setting '{key}'", path=path, element=f"[{name}]",
                                fix=f"use one of {', '.join(sorted(known))}")
-        typed[key] = _typed(getattr(defaults, key), value, key, path, name)
-    try:
-        return typed if name == "augment" else cls(**typed)
-    except ArtiaugError as exc:
-        raise ArtiaugError(str(exc), path=path, element=f"[{name}]", fix="see the settings in the README") from exc
+    return {key: _typed(getattr(defaults, key), value, key, path, name) for key, value in values.items()}
 
 
 def load_settings(category: str, path: Path | None = None, **overrides: Any) -> Settings:
@@ -149,13 +145,18 @@ def load_settings(category: str, path: Path | None = None, **overrides: Any) -> 
         change: dict[str, Any] = {"source": str(path)}
         for key, cls in tables.items():
             if key in data:
-                change[key] = _table(cls, data[key], path, key)
-        top = {k: v for k, v in data.get("augment", {}).items()}
+                values = _values(cls(), data[key], path, key)
+                try:
+                    change[key] = cls(**values)
+                except ArtiaugError as exc:  # a config's own check of its values
+                    raise ArtiaugError(str(exc), path=path, element=f"[{key}]",
+                                       fix="see the settings in the README") from exc
+        top = data.get("augment", {})
         for key in top:
             if key in ("category", "source", *tables):
                 raise ArtiaugError(f"'{key}' cannot be set here", path=path, element="[augment]",
                                    fix="set it on the command line or in its own table")
-        change.update(_table(Settings, top, path, "augment"))
+        change.update(_values(settings, top, path, "augment"))
         settings = replace(settings, **change)
     settings = replace(settings, **{k: v for k, v in overrides.items() if v is not None})
     if settings.shots < 2 or settings.per_shape < 1:
