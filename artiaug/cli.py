@@ -31,10 +31,10 @@ app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Generate simulator-ready articulated objects from a few PartNet-Mobility examples.")
 console = Console(stderr=True)
 
-WorkOption = Annotated[Path | None, typer.Option("--work", help="Work folder [default: work/<Category>].")]
+WorkOption = Annotated[Path | None, typer.Option("--work", help="Work folder (default: work/<Category>).")]
 CategoryOption = Annotated[str | None, typer.Option("--category", help="Category, to find work/<Category>.")]
 SettingsOption = Annotated[Path | None, typer.Option("--settings",
-                                                     help="Settings file [default: pipelines/<category>.toml].")]
+                                                     help="Settings file (default: pipelines/<category>.toml).")]
 DeviceOption = Annotated[str, typer.Option("--device", help="auto (a GPU when present), cpu or cuda.")]
 
 
@@ -122,7 +122,7 @@ def decompose(
     category: CategoryOption = None,
     threshold: Annotated[float, typer.Option(help="CoACD concavity threshold; lower is finer.")] = 0.05,
     max_pieces: Annotated[int, typer.Option(min=1, help="Most convex pieces per link.")] = 16,
-    jobs: Annotated[int | None, typer.Option(min=1, help="Worker processes [default: one per CPU].")] = None,
+    jobs: Annotated[int | None, typer.Option(min=1, help="Worker processes (default: one per CPU).")] = None,
     seed: Annotated[int, typer.Option(help="Random seed (CoACD and surface samples).")] = 0,
 ) -> None:
     """Split every link into convex pieces and carry each object's pieces onto the others of its group."""
@@ -245,7 +245,7 @@ def pretrain(
 def train(
     work: WorkOption = None,
     category: CategoryOption = None,
-    weights: Annotated[Path | None, typer.Option(help="Starting weights [default: the shipped ones].")] = None,
+    weights: Annotated[Path | None, typer.Option(help="Starting weights (default: the shipped ones).")] = None,
     epochs: Annotated[int, typer.Option(min=1)] = 8,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
     device: DeviceOption = "auto",
@@ -374,9 +374,9 @@ def _sample_table(title: str, records: list) -> None:
 def sample(
     work: WorkOption = None,
     category: CategoryOption = None,
-    out: Annotated[Path | None, typer.Option(help="Output folder [default: out/<Category>].")] = None,
-    per_shape: Annotated[int | None, typer.Option(min=1, help="Samples per reference [default: settings].")] = None,
-    seed: Annotated[int | None, typer.Option(help="Random seed [default: settings].")] = None,
+    out: Annotated[Path | None, typer.Option(help="Output folder (default: out/<Category>).")] = None,
+    per_shape: Annotated[int | None, typer.Option(min=1, help="Samples per reference (default: settings).")] = None,
+    seed: Annotated[int | None, typer.Option(help="Random seed (default: settings).")] = None,
     mode: Annotated[str, typer.Option(help="synchronized, independent (per-piece codes) or scaling (baseline).")]
     = "synchronized",
     settings: SettingsOption = None,
@@ -403,14 +403,14 @@ def sample(
 @app.command()
 @_command
 def augment(
-    data: Annotated[Path | None, typer.Argument(help="PartNet-Mobility dataset/ folder [default: demo objects].")]
+    data: Annotated[Path | None, typer.Argument(help="PartNet-Mobility dataset/ folder (default: demo objects).")]
     = None,
     category: Annotated[str, typer.Option(help="Category (meta.json model_cat).")] = "Scissors",
-    out: Annotated[Path | None, typer.Option(help="Output folder [default: out/<Category>].")] = None,
+    out: Annotated[Path | None, typer.Option(help="Output folder (default: out/<Category>).")] = None,
     work: WorkOption = None,
-    shots: Annotated[int | None, typer.Option(min=2, help="Training objects [default: settings, 5].")] = None,
-    per_shape: Annotated[int | None, typer.Option(min=1, help="Samples per training object [default: 40].")] = None,
-    seed: Annotated[int | None, typer.Option(help="Random seed [default: 0].")] = None,
+    shots: Annotated[int | None, typer.Option(min=2, help="Training objects (default: settings, 5).")] = None,
+    per_shape: Annotated[int | None, typer.Option(min=1, help="Samples per training object (default: 40).")] = None,
+    seed: Annotated[int | None, typer.Option(help="Random seed (default: 0).")] = None,
     settings: SettingsOption = None,
     device: DeviceOption = "auto",
     force: Annotated[bool, typer.Option(help="Replace an output folder made with other settings.")] = False,
@@ -450,7 +450,7 @@ def augment(
 def evaluate(
     data: Annotated[Path, typer.Argument(help="PartNet-Mobility dataset/ folder.")],
     category: Annotated[str, typer.Option(help="Category (meta.json model_cat).")],
-    out: Annotated[Path | None, typer.Option(help="Output folder [default: out/evaluate/<Category>].")] = None,
+    out: Annotated[Path | None, typer.Option(help="Output folder (default: out/evaluate/<Category>).")] = None,
     work: WorkOption = None,
     shots: Annotated[int | None, typer.Option(min=2, help="Training objects; the rest are the test set.")] = None,
     per_shape: Annotated[int | None, typer.Option(min=1, help="Samples per training object.")] = None,
