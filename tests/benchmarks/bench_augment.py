@@ -10,27 +10,24 @@ were rejected, and the peak memory of the process.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
-import platform
 import resource
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from harness import machine, parser, peak_rss_mb
 
 from artiaug.generate import augment
 from artiaug.settings import load_settings
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--data", type=Path, required=True, help="PartNet-Mobility dataset/ folder")
-    parser.add_argument("--out", type=Path, required=True, help="JSON file to write")
-    parser.add_argument("--category", default="Scissors")
-    args = parser.parse_args()
+    cli = parser(__doc__)
+    cli.add_argument("--category", default="Scissors")
+    args = cli.parse_args()
     settings = load_settings(args.category)
     with tempfile.TemporaryDirectory(prefix="artiaug-bench-") as tmp:
         os.environ["ARTIAUG_CACHE"] = str(Path(tmp) / "cache")
@@ -44,8 +41,7 @@ def main() -> None:
     result = {
         "benchmark": f"augment {args.category}: cold work folder and piece cache, "
                      f"{len(summary.shots)} shots x {settings.per_shape} samples",
-        "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
-                    "cpus": os.cpu_count()},
+        "machine": machine(cpus=os.cpu_count()),
         "shots": summary.shots,
         "total_s": round(total, 1),
         "stage_s": {k: round(v, 1) for k, v in summary.stage_seconds.items()},
@@ -60,8 +56,8 @@ def main() -> None:
         "per_reference": {ref: {"attempted": sum(s["reference"] == ref for s in samples),
                                 "passed": sum(s["reference"] == ref and s["passed"] for s in samples)}
                           for ref in summary.shots},
-        "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
-        "peak_rss_children_mb": round(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024, 1),
+        "peak_rss_mb": peak_rss_mb(),
+        "peak_rss_children_mb": peak_rss_mb(resource.RUSAGE_CHILDREN),
         "goals": {"total_under_600_s": total < 600,
                   "sample_compose_export_under_0.3_s": float(np.median(make)) < 0.3},
     }

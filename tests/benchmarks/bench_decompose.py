@@ -21,15 +21,14 @@ run pays for decomposing all 61 objects (32 minutes on 2 cores).
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
-import platform
-import resource
 import statistics
 import tempfile
 import time
 from pathlib import Path
+
+from harness import machine, parser, peak_rss_mb
 
 from artiaug.decompose.convex import DecomposeConfig, fidelity, link_mesh
 from artiaug.io.dataset import find_objects, load_object
@@ -148,17 +147,13 @@ def _correspondence(data: Path, work: Path) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--data", type=Path, required=True, help="PartNet-Mobility dataset/ folder")
-    parser.add_argument("--out", type=Path, required=True, help="JSON file to write")
-    args = parser.parse_args()
+    args = parser(__doc__).parse_args()
     folders, _ = find_objects(args.data, None)
     scissors = [f for f in folders if load_object(f).category == "Scissors"]
     with tempfile.TemporaryDirectory() as tmp:
         result: dict = {
             "benchmark": "decompose: CoACD pieces refitted to the surface, correspondence by transfer",
-            "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
-                        "cpus": os.cpu_count()},
+            "machine": machine(cpus=os.cpu_count()),
             "defaults": DecomposeConfig().__dict__,
             "scissors_timing": _timing(args.data, Path(tmp) / "timing"),
         }
@@ -168,7 +163,7 @@ def main() -> None:
         result["validity"] = validity
         result["scissors_sweep"] = _scissors(scissors, Path(tmp) / "scissors")
         result["correspondence"] = _correspondence(args.data, Path(tmp) / "work")
-        result["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+        result["peak_rss_mb"] = peak_rss_mb()
         result["fidelity_per_link"] = rows
         result["validity_per_object"] = validity_rows
     args.out.parent.mkdir(parents=True, exist_ok=True)

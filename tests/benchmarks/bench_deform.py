@@ -16,16 +16,14 @@ triangles of each variant are counted all the same, with the fine-tuning time. P
 
 from __future__ import annotations
 
-import argparse
 import json
-import platform
-import resource
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
+from harness import machine, parser, peak_rss_mb
 
 from artiaug.decompose.correspond import own_piece
 from artiaug.deform.fit import chamfer, count_inverted, fit_coefficients, prepare_piece
@@ -157,22 +155,18 @@ def _category(data: Path, category: str, root: Path, config: TrainConfig) -> dic
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--data", type=Path, required=True, help="PartNet-Mobility dataset/ folder")
-    parser.add_argument("--out", type=Path, required=True, help="JSON file to write")
-    args = parser.parse_args()
+    args = parser(__doc__).parse_args()
     torch.set_num_threads(max(1, torch.get_num_threads()))
     config = FINE_TUNE
     _, pretrained_record = load_checkpoint(PRETRAINED)
     result = {"benchmark": "deformation: source deformed onto target, coefficients solved per piece",
-              "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
-                          "torch_threads": torch.get_num_threads()},
+              "machine": machine(torch_threads=torch.get_num_threads()),
               "pretrained": {k: pretrained_record.get(k) for k in ("corpus", "seconds", "final_chamfer", "command")},
               "categories": {}}
     with tempfile.TemporaryDirectory() as tmp:
         for category in SHOTS:
             result["categories"][category] = _category(args.data, category, Path(tmp), config)
-    result["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    result["peak_rss_mb"] = peak_rss_mb()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
 

@@ -6,14 +6,13 @@ validation outcome of every object to a JSON file (``make bench``).
 
 from __future__ import annotations
 
-import argparse
 import json
-import platform
-import resource
 import statistics
 import tempfile
 import time
 from pathlib import Path
+
+from harness import machine, parser, peak_rss_mb
 
 from artiaug.io.dataset import find_objects, read_meta
 from artiaug.pipeline import convert
@@ -21,10 +20,7 @@ from artiaug.validate import ValidateConfig, validate_asset
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--data", type=Path, required=True, help="PartNet-Mobility dataset/ folder")
-    parser.add_argument("--out", type=Path, required=True, help="JSON file to write")
-    args = parser.parse_args()
+    args = parser(__doc__).parse_args()
     folders, _ = find_objects(args.data, None)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -47,13 +43,13 @@ def main() -> None:
     totals = [r["total_s"] for r in rows]
     result = {
         "benchmark": "convert + validate (hull collision, 64 sweep steps, 300 dynamics steps)",
-        "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()},
+        "machine": machine(),
         "objects": len(rows),
         "median_s_per_object": round(statistics.median(totals), 4),
         "median_convert_s": round(statistics.median(r["convert_s"] for r in rows), 4),
         "median_validate_s": round(statistics.median(r["validate_s"] for r in rows), 4),
         "max_s_per_object": round(max(totals), 4),
-        "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+        "peak_rss_mb": peak_rss_mb(),
         "validate_passed": sum(r["passed"] for r in rows),
         "failing": [f"{r['id']} {r['category']}: {r['worst_at']} {r['worst_new_penetration']:.2%}"
                     for r in rows if not r["passed"]],
