@@ -322,9 +322,8 @@ def _members(work: Path) -> list[str]:
     from artiaug.io.workfolder import read_json
     from artiaug.learning import TRAIN_FILE
 
-    if (work / TRAIN_FILE).is_file() and read_json(work / TRAIN_FILE).get("members"):
-        return list(read_json(work / TRAIN_FILE)["members"])
-    return split(pipeline.read_ingest(work), 10**6)[0]
+    members = read_json(work / TRAIN_FILE).get("members") if (work / TRAIN_FILE).is_file() else None
+    return list(members) if members else split(pipeline.read_ingest(work), 10**6)[0]
 
 
 @app.command()
