@@ -1,0 +1,35 @@
+"""The evaluate stage end to end on demo objects: every method scored on the same split."""
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from artiaug.cli import app
+
+runner = CliRunner()
+
+
+def test_evaluate_scores_every_method_against_the_held_out_objects(tmp_path: Path):
+    assert runner.invoke(app, ["demo-data", str(tmp_path / "data"), "--category", "Scissors",
+                               "--count", "5"]).exit_code == 0
+    settings = tmp_path / "tiny.toml"
+    settings.write_text("[augment]\nshots = 3\nper_shape = 2\n[train]\nepochs = 1\nmax_pairs = 16\n")
+    result = runner.invoke(app, ["evaluate", str(tmp_path / "data"), "--category", "Scissors", "--settings",
+                                 str(settings), "--out", str(tmp_path / "eval"), "--work", str(tmp_path / "work"),
+                                 "--seeds", "0", "--device", "cpu"])
+    assert result.exit_code == 0, result.output
+    report = json.loads((tmp_path / "eval" / "evaluation.json").read_text())
+    summary = report["summary"]
+    assert len(summary["shots"]) == 3 and len(summary["test"]) == 2
+    assert set(report["means"]) == {"shots", "scaling", "independent", "ours"}
+    for r in summary["results"]:
+        s = r["scores"]
+        assert s["mmd"] >= 0 and 0 <= s["cov"] <= 1 and 0 <= s["nna"] <= 1 and 0 <= s["jsd"] <= 1
+        assert r["attempted"] == (3 if r["method"] == "shots" else 6)
+    assert report["means"]["shots"]["validity"] is None
+    assert report["means"]["ours"]["validity"] == pytest.approx(
+        next(r["valid"] for r in summary["results"] if r["method"] == "ours") / 6)
+    table = (tmp_path / "eval" / "Scissors.md").read_text()
+    assert all(f"| {m} |" in table for m in ("shots", "scaling", "independent", "ours"))
