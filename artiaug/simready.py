@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import trimesh
 
 from artiaug.asset import Asset, SurfaceMesh
 from artiaug.transforms import apply, invert
@@ -97,21 +98,44 @@ def is_flat(vertices: np.ndarray, tolerance: float) -> bool:
     return bool(_principal(vertices)[2][2] <= tolerance)
 
 
-def with_back_sheet(mesh: SurfaceMesh, offset: float) -> SurfaceMesh:
-    """A planar mesh plus a reversed copy ``offset`` metres behind it.
+MIN_VOLUME = 1e-13
+"""m^3: a visual mesh enclosing less is given a back sheet; MuJoCo refuses to compile a mesh
+whose volume is below 1e-15 m^3 ("mesh volume is too small")."""
 
-    The original vertices keep their indices (the copy is appended), UVs and
-    materials are shared, so the mesh renders the same from the front and
-    now also from the back, and has a volume MuJoCo can compute.
+
+def enclosed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
+    """Signed volume (m^3) enclosed by a triangle mesh, as a fan of tetrahedra about its centroid."""
+    if not len(faces):
+        return 0.0
+    tri = vertices[faces] - vertices.mean(axis=0)
+    return float(np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum() / 6)
+
+
+def needs_back_sheet(mesh: SurfaceMesh, tolerance: float) -> bool:
+    """True for a planar mesh (within ``tolerance`` metres) or one that encloses almost no volume
+    (below :data:`MIN_VOLUME`, such as a deformed key cap that is no longer exactly planar)."""
+    return is_flat(mesh.vertices, tolerance) or abs(enclosed_volume(mesh.vertices, mesh.faces)) < MIN_VOLUME
+
+
+def with_back_sheet(mesh: SurfaceMesh, offset: float) -> SurfaceMesh:
+    """A thin mesh plus a reversed copy of each face ``offset`` metres behind it.
+
+    The back side is along the mesh's thinnest direction, on the side each face
+    turns away from, so a double-sided mesh (every face also present reversed,
+    enclosing nothing) gains volume too. The original vertices keep their indices
+    (the copies are appended), UVs and materials are shared, so the mesh renders
+    the same from the front and has a volume MuJoCo can compute.
     """
     _, directions, _ = _principal(mesh.vertices)
-    shift = -offset * directions[2]
+    thin = directions[2]
+    tri = mesh.vertices[mesh.faces]
+    facing = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]) @ thin >= 0
     nv, nn = len(mesh.vertices), len(mesh.normals)
-    back_faces = mesh.faces[:, ::-1] + nv
+    back_faces = mesh.faces[:, ::-1] + np.where(facing, nv, 2 * nv)[:, None]  # behind: -thin or +thin
     back_normals = mesh.face_normals[:, ::-1].copy()
     back_normals[back_normals >= 0] += nn
     return SurfaceMesh(
-        vertices=np.concatenate([mesh.vertices, mesh.vertices + shift]),
+        vertices=np.concatenate([mesh.vertices, mesh.vertices - offset * thin, mesh.vertices + offset * thin]),
         faces=np.concatenate([mesh.faces, back_faces]),
         normals=np.concatenate([mesh.normals, -mesh.normals]),
         face_normals=np.concatenate([mesh.face_normals, back_normals]),
@@ -152,8 +176,10 @@ def make_sim_ready(asset: Asset, config: SimReadyConfig,
         visuals[name] = []
         for v in link.visuals:
             mesh = v.mesh.transformed(to_link)
-            if is_flat(mesh.vertices, 1e-9 * diagonal):
-                mesh = with_back_sheet(mesh, config.flat_visual_offset * diagonal)
+            if needs_back_sheet(mesh, 1e-9 * diagonal):
+                area = float(trimesh.triangles.area(mesh.vertices[mesh.faces]).sum())  # the sheet adds area x offset
+                offset = max(config.flat_visual_offset * diagonal, 10 * MIN_VOLUME / max(area, 1e-30))
+                mesh = with_back_sheet(mesh, offset)
             visuals[name].append(mesh)
     inertials = {name: inertial(collisions.get(name, []), config) for name in asset.links}
     return SimReadyAsset(asset, collisions, inertials, visuals)

@@ -64,3 +64,34 @@ def test_continuous_joint_sweeps_a_full_turn(tmp_path: Path):
     assert not report.passed
     assert report.failures[0].joint == "hinge" and report.failures[0].value > 0.1
     assert report.check("load_pybullet").passed and report.check("dynamics").passed
+
+
+def test_a_nearly_flat_visual_gets_a_back_sheet_and_loads(tmp_path: Path):
+    """A deformed double-sided 2 mm key cap is no longer exactly planar and encloses nothing: MuJoCo refuses
+    it bare ("mesh volume is too small")."""
+    import dataclasses
+
+    import numpy as np
+
+    from artiaug.asset import SurfaceMesh, Visual
+    from artiaug.demo import make_demo_asset
+    from artiaug.demo.texture import write_texture
+    from artiaug.io.export import write_asset
+    from artiaug.simready import MIN_VOLUME, SimReadyConfig, enclosed_volume, make_sim_ready
+    from artiaug.validate.run import load_mujoco
+
+    rng = np.random.default_rng(0)
+    asset = make_demo_asset("Scissors", rng, write_texture(tmp_path / "t.png", rng))
+    link = next(j.child for j in asset.joints if j.movable)
+    centre = asset.links[link].visuals[0].mesh.vertices.mean(axis=0)
+    cap = np.array([[0, 0, 0], [2e-3, 0, 0], [2e-3, 2e-3, 1e-5], [0, 2e-3, 0]]) + centre
+    faces = np.array([[0, 1, 2], [0, 2, 3], [2, 1, 0], [3, 2, 0]])  # both sides
+    assert abs(enclosed_volume(cap, faces)) < 1e-15
+    links = dict(asset.links)
+    links[link] = dataclasses.replace(links[link], visuals=[*links[link].visuals,
+                                                            Visual("key-1", SurfaceMesh(cap, faces))])
+    sim = make_sim_ready(dataclasses.replace(asset, links=links), SimReadyConfig())
+    sheet = sim.visuals[link][-1]
+    assert len(sheet.faces) == 8 and abs(enclosed_volume(sheet.vertices, sheet.faces)) >= MIN_VOLUME
+    out = write_asset(sim, tmp_path / "capped")
+    load_mujoco(out / "mobility.urdf")
