@@ -131,11 +131,13 @@ def with_back_sheet(mesh: SurfaceMesh, offset: float) -> SurfaceMesh:
     tri = mesh.vertices[mesh.faces]
     facing = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]) @ thin >= 0
     nv, nn = len(mesh.vertices), len(mesh.normals)
-    back_faces = mesh.faces[:, ::-1] + np.where(facing, nv, 2 * nv)[:, None]  # behind: -thin or +thin
+    sides = [side for side, used in ((-1.0, facing.any()), (1.0, not facing.all())) if used]  # copies behind faces
+    copy = {side: nv * (1 + k) for k, side in enumerate(sides)}
+    back_faces = mesh.faces[:, ::-1] + np.where(facing, copy.get(-1.0, 0), copy.get(1.0, 0))[:, None]
     back_normals = mesh.face_normals[:, ::-1].copy()
     back_normals[back_normals >= 0] += nn
     return SurfaceMesh(
-        vertices=np.concatenate([mesh.vertices, mesh.vertices - offset * thin, mesh.vertices + offset * thin]),
+        vertices=np.concatenate([mesh.vertices, *(mesh.vertices + side * offset * thin for side in sides)]),
         faces=np.concatenate([mesh.faces, back_faces]),
         normals=np.concatenate([mesh.normals, -mesh.normals]),
         face_normals=np.concatenate([mesh.face_normals, back_normals]),

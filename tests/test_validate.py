@@ -1,11 +1,19 @@
 """Validation on tiny objects whose answer is known: a lid that swings into a post, and one that does not."""
 
+import dataclasses
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from artiaug.asset import SurfaceMesh, Visual
+from artiaug.demo import make_demo_asset
+from artiaug.demo.texture import write_texture
+from artiaug.io.export import write_asset
 from artiaug.pipeline import convert, validate
+from artiaug.simready import MIN_VOLUME, SimReadyConfig, enclosed_volume, make_sim_ready
 from artiaug.validate import ValidateConfig, validate_asset
+from artiaug.validate.run import load_mujoco
 from tests.conftest import HINGE_URDF, write_hinge
 
 POST = ('<visual name="post-3"><origin xyz="0.01 0.125 0.04"/><geometry>'
@@ -69,17 +77,6 @@ def test_continuous_joint_sweeps_a_full_turn(tmp_path: Path):
 def test_a_nearly_flat_visual_gets_a_back_sheet_and_loads(tmp_path: Path):
     """A deformed double-sided 2 mm key cap is no longer exactly planar and encloses nothing: MuJoCo refuses
     it bare ("mesh volume is too small")."""
-    import dataclasses
-
-    import numpy as np
-
-    from artiaug.asset import SurfaceMesh, Visual
-    from artiaug.demo import make_demo_asset
-    from artiaug.demo.texture import write_texture
-    from artiaug.io.export import write_asset
-    from artiaug.simready import MIN_VOLUME, SimReadyConfig, enclosed_volume, make_sim_ready
-    from artiaug.validate.run import load_mujoco
-
     rng = np.random.default_rng(0)
     asset = make_demo_asset("Scissors", rng, write_texture(tmp_path / "t.png", rng))
     link = next(j.child for j in asset.joints if j.movable)
@@ -92,6 +89,7 @@ def test_a_nearly_flat_visual_gets_a_back_sheet_and_loads(tmp_path: Path):
                                                             Visual("key-1", SurfaceMesh(cap, faces))])
     sim = make_sim_ready(dataclasses.replace(asset, links=links), SimReadyConfig())
     sheet = sim.visuals[link][-1]
-    assert len(sheet.faces) == 8 and abs(enclosed_volume(sheet.vertices, sheet.faces)) >= MIN_VOLUME
+    assert len(sheet.faces) == 8 and len(sheet.vertices) == 12  # a copy behind each side
+    assert abs(enclosed_volume(sheet.vertices, sheet.faces)) >= MIN_VOLUME
     out = write_asset(sim, tmp_path / "capped")
     load_mujoco(out / "mobility.urdf")
