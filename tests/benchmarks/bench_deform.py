@@ -46,7 +46,7 @@ class Source:
         self.item = read_object_pieces(work, object_id)
         rng = np.random.default_rng(seed)
         self.pieces = [prepare_piece(h, 4096, rng) for h in self.item.pieces]
-        self.owner = np.zeros(len(self.item.samples), dtype=np.int64)
+        self.owner = np.full(len(self.item.samples), -1, dtype=np.int64)  # -1: a link without pieces
         for li in range(len(self.item.links)):
             ids = np.flatnonzero(self.item.piece_link == li)
             mine = np.flatnonzero(self.item.sample_link == li)
@@ -66,11 +66,14 @@ class Source:
         return out
 
 
-def _target(work: Path, ref: str, other: str) -> tuple[list[np.ndarray], np.ndarray]:
+def _target(work: Path, ref: str, other: str, pieces: int) -> tuple[list[np.ndarray | None], np.ndarray]:
+    """The counterpart of each of the reference's ``pieces`` pieces (None where it has none), and their union."""
     corr = read_correspondence(work, ref, other)
     samples = read_object_pieces(work, other).samples
-    parts = [corr.counterpart(samples, m) for m in range(len(corr.pieces))]
-    return parts, np.concatenate(parts)
+    parts: list[np.ndarray | None] = [None] * pieces
+    for j, m in enumerate(corr.pieces):
+        parts[int(m)] = corr.counterpart(samples, j)
+    return parts, np.concatenate([p for p in parts if p is not None])
 
 
 def _score(source_cloud: np.ndarray, target_cloud: np.ndarray) -> float:
@@ -78,12 +81,16 @@ def _score(source_cloud: np.ndarray, target_cloud: np.ndarray) -> float:
     return chamfer(source_cloud / diagonal, target_cloud / diagonal)
 
 
-def _piece_variant(source: Source, parts: list[np.ndarray], network: BasisNetwork | None) -> tuple[np.ndarray, int]:
+def _piece_variant(source: Source, parts: list[np.ndarray | None],
+                   network: BasisNetwork | None) -> tuple[np.ndarray, int]:
     if network is None:
         return source.item.samples, 0
     bases = predict_bases(network, source.pieces, torch.device("cpu"))
     offsets, inverted = [], 0
     for piece, b, target in zip(source.pieces, bases, parts, strict=True):
+        if target is None:
+            offsets.append(np.zeros_like(piece.cage))
+            continue
         offset = np.einsum("k,kvd->vd", fit_coefficients(piece, b, piece.frame.to_unit(target)), b)
         offsets.append(offset)
         hull = piece.hull
@@ -91,13 +98,13 @@ def _piece_variant(source: Source, parts: list[np.ndarray], network: BasisNetwor
     return source.deformed_object(offsets), inverted
 
 
-def _link_variant(source: Source, parts: list[np.ndarray], network: BasisNetwork) -> tuple[np.ndarray, int]:
+def _link_variant(source: Source, parts: list[np.ndarray | None], network: BasisNetwork) -> tuple[np.ndarray, int]:
     item, out, inverted = source.item, source.item.samples.copy(), 0
     rng = np.random.default_rng(0)
     for li in range(len(item.links)):
-        ids = np.flatnonzero(item.piece_link == li)
+        ids = [i for i in np.flatnonzero(item.piece_link == li) if parts[i] is not None]
         sel = item.sample_link == li
-        if not len(ids) or not sel.any():
+        if not ids or not sel.any():
             continue
         hull = convex_hull(np.concatenate([item.pieces[i].vertices for i in ids]), 0.0)
         piece = prepare_piece(hull, 4096, rng)
@@ -136,7 +143,7 @@ def _category(data: Path, category: str, root: Path, config: TrainConfig) -> dic
         for other in shots:
             if other == ref:
                 continue
-            parts, cloud = _target(work, ref, other)
+            parts, cloud = _target(work, ref, other, len(source.pieces))
             scores["a_none"].append(_score(source.item.samples, cloud))
             moved, bad = _link_variant(source, parts, finetuned)
             scores["b_link_cage"].append(_score(moved, cloud))
