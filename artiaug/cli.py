@@ -166,6 +166,8 @@ def convert(
     = "pieces",
     threshold: Annotated[float, typer.Option(help="CoACD concavity threshold for --collision pieces.")] = 0.05,
     max_pieces: Annotated[int, typer.Option(min=1, help="Most convex pieces per link.")] = 16,
+    refine: Annotated[bool, typer.Option(help="Sweep first, and decompose the links whose pieces collide again "
+                                              "finer (threshold 0.02, up to 64 pieces).")] = True,
 ) -> None:
     """Write one object back, shape unchanged, as a sim-ready URDF + OBJ folder."""
     from artiaug.decompose.convex import DecomposeConfig
@@ -173,7 +175,8 @@ def convert(
 
     out = pipeline.convert(object_dir, out_dir, config=SimReadyConfig(density=density), force=force,
                            collision=collision,
-                           decompose_config=DecomposeConfig(threshold=threshold, max_pieces=max_pieces))
+                           decompose_config=DecomposeConfig(threshold=threshold, max_pieces=max_pieces),
+                           refine=pipeline.FINE_PIECES if refine else None)
     console.print(f"wrote {out}")
 
 

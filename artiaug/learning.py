@@ -22,6 +22,7 @@ from artiaug.deform.network import BasisNetwork, NetworkConfig, load_checkpoint,
 from artiaug.deform.train import TrainConfig, mean_fit, prepare_pairs, train
 from artiaug.io.pieces import read_correspondence, read_object_pieces
 from artiaug.io.workfolder import read_json, write_json
+from artiaug.settings import TrainSettings
 from artiaug.simready import Hull
 
 PRETRAINED = Path(__file__).parent / "deform" / "weights" / "pretrained.pt"
@@ -116,11 +117,11 @@ def subsample(pairs: Pairs, limit: int, seed: int) -> Pairs:
     return [pairs[i] for i in sorted(np.random.default_rng(seed).permutation(len(pairs))[:limit])]
 
 
-FINE_TUNE = TrainConfig(epochs=8, lr=3e-4)
+FINE_TUNE = TrainConfig(epochs=TrainSettings.epochs, lr=TrainSettings.lr)
 
 
 def fine_tune(work: Path, *, weights: Path | None = None, members: list[str] | None = None,
-              config: TrainConfig = FINE_TUNE, max_pairs: int = 200, device: str = "auto",
+              config: TrainConfig = FINE_TUNE, max_pairs: int = TrainSettings.max_pairs, device: str = "auto",
               out: Path | None = None, progress: Progress | None = None, provenance: dict | None = None) -> dict:
     """Fine-tune ``weights`` (default: the shipped pre-trained ones) on a work folder's pairs.
 

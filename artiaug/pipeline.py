@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import os
+import tempfile
 import time
 import zlib
 from collections.abc import Callable, Iterable
@@ -141,8 +142,8 @@ def _run_coacd(vertices: np.ndarray, faces: np.ndarray, config: DecomposeConfig,
 
 
 def link_pieces(assets: list[Asset], config: DecomposeConfig, jobs: int | None = None,
-                progress: Progress | None = None) -> list[LinkPieces]:
-    """Convex pieces of every link with geometry, from the cache where it has them.
+                progress: Progress | None = None, only: set[str] | None = None) -> list[LinkPieces]:
+    """Convex pieces of every link with geometry (of the links in ``only``), from the cache where it has them.
 
     Cache misses run CoACD in ``jobs`` worker processes (default: one per CPU),
     largest meshes first; each result is cached as soon as it arrives.
@@ -155,6 +156,8 @@ def link_pieces(assets: list[Asset], config: DecomposeConfig, jobs: int | None =
     for asset in assets:
         diagonal = asset.bbox_diagonal()
         for name in asset.links:
+            if only is not None and name not in only:
+                continue
             mesh = link_mesh(asset, name)
             if not len(mesh.faces):
                 continue
@@ -195,27 +198,66 @@ def pieces_in_link_frames(asset: Asset, pieces: dict[str, list[Hull]]) -> dict[s
             for name in asset.links}
 
 
+FINE_PIECES = DecomposeConfig(threshold=0.02, max_pieces=64)
+"""What ``convert`` decomposes again with, for the links that the default pieces make collide in a sweep."""
+
+
 def convert(object_dir: Path, out: Path, *, config: SimReadyConfig | None = None, force: bool = False,
             collision: str = "pieces", decompose_config: DecomposeConfig | None = None,
+            refine: DecomposeConfig | None = FINE_PIECES, validate_config: ValidateConfig | None = None,
             jobs: int | None = None) -> Path:
     """Ingest one object folder and write it back, shape unchanged, as a sim-ready folder.
 
     ``collision`` is ``pieces`` (convex pieces of each link, from the cache or
-    CoACD) or ``hull`` (one convex hull per visual mesh).
+    CoACD) or ``hull`` (one convex hull per visual mesh). With pieces and
+    ``refine``, the asset is swept first (``validate_config``); the links of
+    every body pair that penetrates beyond the tolerance are decomposed again
+    with ``refine``, since coarse pieces bridge gaps that the meshes keep open.
     """
     if collision not in COLLISION_MODES:
         raise ArtiaugError(f"unknown collision mode '{collision}'", element="--collision",
                            fix=f"use one of {', '.join(COLLISION_MODES)}")
     asset = load_object(object_dir)
+    config = config or SimReadyConfig()
     provenance: dict = {"stage": "convert", "source": str(Path(object_dir).resolve()), "collision": collision}
     collisions = None
     if collision == "pieces":
         decompose_config = decompose_config or DecomposeConfig()
-        found = link_pieces([asset], decompose_config, jobs)
-        collisions = pieces_in_link_frames(asset, {lp.link: lp.pieces for lp in found})
+        pieces = {lp.link: lp.pieces for lp in link_pieces([asset], decompose_config, jobs)}
         provenance["decompose"] = asdict(decompose_config)
-    sim = make_sim_ready(asset, config or SimReadyConfig(), collisions=collisions)
+        if refine is not None:
+            pieces, provenance["refined"] = _refine(asset, pieces, config, refine, validate_config, jobs)
+        collisions = pieces_in_link_frames(asset, pieces)
+    sim = make_sim_ready(asset, config, collisions=collisions)
     return write_asset(sim, out, force=force, provenance=provenance)
+
+
+def body_links(asset: Asset, body: str) -> list[str]:
+    """The links that MuJoCo fuses into ``body``: links joined to it by fixed joints (``world``: to the root)."""
+    def owner(link: str) -> str:
+        joint = asset.parent_joint(link)
+        while joint is not None and not joint.movable:
+            link, joint = joint.parent, asset.parent_joint(joint.parent)
+        return "world" if joint is None else link
+
+    return [name for name in asset.links if owner(name) == body]
+
+
+def _refine(asset: Asset, pieces: dict[str, list[Hull]], config: SimReadyConfig, fine: DecomposeConfig,
+            validate_config: ValidateConfig | None, jobs: int | None) -> tuple[dict[str, list[Hull]], dict]:
+    """``pieces`` with the links of every failing body pair decomposed again with ``fine``, and a record."""
+    with tempfile.TemporaryDirectory(prefix="artiaug-refine-") as tmp:
+        sim = make_sim_ready(asset, config, collisions=pieces_in_link_frames(asset, pieces))
+        report = validate_asset(write_asset(sim, Path(tmp) / "asset"), validate_config)
+    links = sorted({name for p in report.failures for body in (p.body_a, p.body_b)
+                    for name in body_links(asset, body) if pieces.get(name)})
+    if not links:
+        return pieces, {}
+    log.info("%s: %s penetrate with the default pieces; decomposing %s finer", asset.object_id,
+             ", ".join(f"{p.body_a}|{p.body_b}" for p in report.failures), ", ".join(links))
+    finer = {lp.link: lp.pieces for lp in link_pieces([asset], fine, jobs, only=set(links))}
+    return {**pieces, **finer}, {"links": links, "decompose": asdict(fine),
+                                 "failures": [f"{p.body_a}|{p.body_b} {p.fraction:.2%}" for p in report.failures]}
 
 
 @dataclass
@@ -448,8 +490,6 @@ def demo_data(out: Path, category: str, count: int = 6, seed: int = 0, *, force:
 
     Folders are named ``<category>_<k>``; every random choice comes from ``seed``.
     """
-    import tempfile
-
     import numpy as np
 
     from artiaug.demo import DEMO_CATEGORIES, make_demo_asset

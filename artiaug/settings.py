@@ -29,11 +29,14 @@ from artiaug.validate import ValidateConfig
 
 @dataclass(frozen=True)
 class TrainSettings:
-    """Fine-tuning: epochs, most (piece, counterpart) pairs, Adam learning rate."""
+    """Fine-tuning: epochs, most (piece, counterpart) pairs, Adam learning rate.
+
+    ``artiaug train`` fine-tunes with the same defaults (:data:`artiaug.learning.FINE_TUNE` is built from them).
+    """
 
     epochs: int = 8
     max_pairs: int = 200
-    lr: float = 3e-4
+    lr: float = 1e-3
 
 
 @dataclass(frozen=True)

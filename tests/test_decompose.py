@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 import trimesh
 
-from artiaug.decompose.convex import DecomposeConfig, decompose_mesh, fidelity, link_mesh, plane_equations
+from artiaug.decompose.convex import (
+    DecomposeConfig,
+    clip_triangles,
+    decompose_mesh,
+    fidelity,
+    link_mesh,
+    plane_equations,
+)
 from artiaug.decompose.correspond import Box, best_mirror, majority, own_piece, part_label, transfer
 from artiaug.io.dataset import load_object
 from artiaug.io.pieces import (
@@ -17,9 +24,10 @@ from artiaug.io.pieces import (
     write_correspondence,
     write_object_pieces,
 )
-from artiaug.pipeline import convert, link_pieces
+from artiaug.io.workfolder import read_json
+from artiaug.pipeline import body_links, convert, link_pieces
 from artiaug.simready import Hull
-from artiaug.validate.run import _joints, _pair_depths, load_mujoco
+from artiaug.validate.run import _joints, _pair_depths, load_mujoco, validate_asset
 
 # A U in the xy plane (bar along x at the bottom, prongs up to y = 0.2, 4 cm deep in z),
 # and a 6 cm box sliding down the U's opening along -y: its bottom face is at y = 0.14 - q.
@@ -37,14 +45,17 @@ def _write_obj(mesh: trimesh.Trimesh, path: Path) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
-def write_u_and_box(folder: Path) -> Path:
-    """The U is one visual mesh (three overlapping boxes, as PartNet-Mobility meshes often are)."""
+def write_u_and_box(folder: Path, bottom: float = BOX_BOTTOM_AT_REST, travel: float = 0.13) -> Path:
+    """The U is one visual mesh (three overlapping boxes, as PartNet-Mobility meshes often are).
+
+    The box's bottom face is at y = ``bottom`` at rest, and it slides ``travel`` metres down.
+    """
     (folder / "textured_objs").mkdir(parents=True)
     u = trimesh.util.concatenate([_box((-0.1, 0.0, -0.02), (0.1, U_OPENING_FLOOR, 0.02)),
                                   _box((-0.1, 0.0, -0.02), (-0.08, 0.2, 0.02)),
                                   _box((0.08, 0.0, -0.02), (0.1, 0.2, 0.02))])
     _write_obj(u, folder / "textured_objs" / "u.obj")
-    _write_obj(_box((-0.03, BOX_BOTTOM_AT_REST, -0.015), (0.03, BOX_BOTTOM_AT_REST + 0.06, 0.015)),
+    _write_obj(_box((-0.03, bottom, -0.015), (0.03, bottom + 0.06, 0.015)),
                folder / "textured_objs" / "box.obj")
     (folder / "mobility.urdf").write_text("""<?xml version="1.0"?>
 <robot name="u_and_box">
@@ -55,9 +66,9 @@ def write_u_and_box(folder: Path) -> Path:
   </link>
   <joint name="fix" type="fixed"><parent link="base"/><child link="u"/></joint>
   <joint name="slide" type="prismatic"><parent link="u"/><child link="slider"/><axis xyz="0 -1 0"/>
-    <limit lower="0" upper="0.13" effort="1" velocity="1"/></joint>
+    <limit lower="0" upper="{travel}" effort="1" velocity="1"/></joint>
 </robot>
-""")
+""".replace("{travel}", f"{travel:g}"))
     (folder / "meta.json").write_text('{"model_cat": "Test", "anno_id": "u"}')
     return folder
 
@@ -92,6 +103,39 @@ def test_pieces_see_the_u_opening_where_the_hull_does_not(tmp_path: Path):
     assert (pieces[touching] >= expected - 0.001).all(), f"too shallow: {pieces[touching]} vs {expected}"
     assert (pieces[touching] <= expected + 0.05 * 0.2).all(), f"too deep: {pieces[touching]} vs {expected}"
     assert (np.diff(pieces[touching]) > 0).all()
+
+
+def test_convert_decomposes_colliding_links_again_finer(tmp_path: Path):
+    # the box starts above the prongs and stops 1 cm above the floor
+    folder = write_u_and_box(tmp_path / "u", bottom=0.21, travel=0.16)
+    one_piece = DecomposeConfig(max_pieces=1)  # the U as one hull, which fills its opening
+    coarse = convert(folder, tmp_path / "coarse", decompose_config=one_piece, refine=None)
+    report = validate_asset(coarse)
+    assert not report.passed and report.failures, "one hull per link: the box runs into the U's hull"
+    refined = convert(folder, tmp_path / "refined", decompose_config=one_piece, refine=DecomposeConfig())
+    assert validate_asset(refined).passed
+    record = read_json(refined / "meta.json")["artiaug"]["refined"]
+    assert record["links"] == ["slider", "u"] and record["failures"], "both links of the failing pair"
+
+
+def test_body_links_follow_fixed_joints(tmp_path: Path):
+    asset = load_object(write_u_and_box(tmp_path / "u"))
+    assert body_links(asset, "world") == ["base", "u"]
+    assert body_links(asset, "slider") == ["slider"]
+
+
+def test_clipping_a_large_triangle_to_a_box_gives_the_cross_section():
+    cube = trimesh.creation.box(extents=(2, 2, 2))
+    planes = plane_equations(Hull(np.asarray(cube.vertices), np.asarray(cube.faces)))
+    big = np.array([[[-10.0, -10, 0], [10, -10, 0], [0, 10, 0]]])
+    corners = np.unique(np.round(clip_triangles(big, planes), 9), axis=0)
+    np.testing.assert_allclose(corners, [[-1, -1, 0], [-1, 1, 0], [1, -1, 0], [1, 1, 0]], atol=1e-12)
+    inside = np.array([[[0.0, 0, 0], [0.5, 0, 0], [0, 0.5, 0.5]]])
+    np.testing.assert_array_equal(clip_triangles(inside, planes), inside[0])
+    assert len(clip_triangles(big + np.array([0, 0, 5]), planes)) == 0
+    # one corner cut off: the triangle becomes a quadrilateral
+    corner = np.array([[[0.0, 0, 0], [1.5, 0, 0], [0, 0.5, 0]]])
+    assert len(clip_triangles(corner, planes)) == 4
 
 
 def test_pieces_are_closed_convex_and_faithful(tmp_path: Path):

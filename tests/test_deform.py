@@ -136,6 +136,11 @@ def test_count_inverted():
     around = int((f == 7).any(axis=1).sum())
     assert 0 < count_inverted(v, folded, f) <= around
     assert count_inverted(v, v * [1, 1, 0], f) == 8, "the faces that are not along z collapse"
+    sliver = np.array([[0.0, 0, 0], [1, 0, 0], [0.5, 1e-6, 0]])  # a hull face over three collinear points
+    triangle = np.array([[0, 1, 2]])
+    flipped = sliver * [1, -1, 1]
+    assert count_inverted(sliver, flipped, triangle) == 0, "a degenerate triangle has no orientation to lose"
+    assert count_inverted(sliver * [1, 1e5, 1], flipped * [1, 1e5, 1], triangle) == 1
 
 
 def test_network_shapes_and_checkpoint(tmp_path: Path):

@@ -148,6 +148,9 @@ def decompose_mesh(vertices: np.ndarray, faces: np.ndarray, config: DecomposeCon
     return [convex_hull(p, thickness) for p in refitted] or [convex_hull(vertices, thickness)]
 
 
+_CLIP_CHUNK = 16384  # triangles clipped at once (bounds the memory of a large link)
+
+
 def refit_points(vertices: np.ndarray, faces: np.ndarray, piece: Hull, margin: float) -> np.ndarray:
     """(P, 3) points of the mesh surface inside ``piece`` grown by ``margin`` metres.
 
@@ -156,26 +159,55 @@ def refit_points(vertices: np.ndarray, faces: np.ndarray, piece: Hull, margin: f
     piece has the same cuts without that padding. Adjacent pieces share their
     cut planes, so the refitted pieces still cover the surface.
     """
-    from trimesh.intersections import slice_faces_plane
-
     lo, hi = piece.vertices.min(0) - margin, piece.vertices.max(0) + margin
     tri = vertices[faces]
     near = ((tri.max(1) >= lo) & (tri.min(1) <= hi)).all(axis=1)
     if not near.any():
         return np.zeros((0, 3))
-    used, local = np.unique(faces[near], return_inverse=True)
-    v, f = vertices[used], local.reshape(-1, 3)
     planes = np.unique(np.round(plane_equations(piece), 9), axis=0)
+    planes[:, 3] += margin
+    tri = tri[near]
+    chunks = [clip_triangles(tri[i:i + _CLIP_CHUNK], planes) for i in range(0, len(tri), _CLIP_CHUNK)]
+    return np.unique(np.concatenate(chunks), axis=0)
+
+
+def clip_triangles(triangles: np.ndarray, planes: np.ndarray) -> np.ndarray:
+    """(P, 3) corners of the (T, 3, 3) ``triangles`` clipped to the convex solid ``n . p - d <= 0``.
+
+    Each triangle is clipped on its own, plane after plane (Sutherland-Hodgman),
+    so a convex polygon gains at most one corner per (F, 4) plane and the work
+    stays linear in the triangle count. Triangles clipped away leave nothing.
+    """
+    poly = triangles.astype(np.float64)
+    count = np.full(len(poly), 3)
     for normal, offset in zip(planes[:, :3], planes[:, 3], strict=True):
-        dist = v @ normal - offset - margin
-        if (dist <= 0).all():
+        width = poly.shape[1]
+        valid = np.arange(width) < count[:, None]
+        dist = poly @ normal - offset
+        outside = valid & (dist > 0)
+        if not outside.any():
             continue
-        if (dist > 0).all():
+        nxt = (np.arange(width)[None] + 1) % count[:, None]
+        q = np.take_along_axis(poly, nxt[..., None], axis=1)
+        dq = np.take_along_axis(dist, nxt, axis=1)
+        inside_here, inside_next = dist <= 0, dq <= 0
+        keep = valid & inside_here
+        cross = valid & (inside_here != inside_next)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.where(cross, dist / (dist - dq), 0.0)
+        crossing = poly + t[..., None] * (q - poly)
+        emitted = keep.astype(np.int64) + cross
+        start = np.cumsum(emitted, axis=1) - emitted
+        out = np.zeros((len(poly), width + 1, 3))
+        rows = np.broadcast_to(np.arange(len(poly))[:, None], keep.shape)
+        out[rows[keep], start[keep]] = poly[keep]
+        out[rows[cross], (start + keep)[cross]] = crossing[cross]
+        count = emitted.sum(axis=1)
+        alive = count >= 3
+        poly, count = out[alive], count[alive]
+        if not len(poly):
             return np.zeros((0, 3))
-        v, f = slice_faces_plane(v, f, -normal, normal * (offset + margin))[:2]
-        if len(f) == 0:
-            return np.zeros((0, 3))
-    return np.asarray(v[np.unique(f)], dtype=np.float64)
+    return poly[np.arange(poly.shape[1]) < count[:, None]]
 
 
 def sample_surface(vertices: np.ndarray, faces: np.ndarray, count: int,

@@ -21,6 +21,9 @@ from artiaug.deform.mvc import mean_value_coordinates
 from artiaug.deform.network import Frame, normalise
 from artiaug.simready import Hull
 
+DEGENERATE_QUALITY = 1e-3
+"""Triangles below this :func:`triangle_quality` (width under a thousandth of their length) count as degenerate."""
+
 
 @dataclass(frozen=True)
 class PreparedPiece:
@@ -117,15 +120,22 @@ def deform(piece: PreparedPiece, bases: np.ndarray, z: np.ndarray, points: np.nd
     return pts + w @ np.einsum("k,kvd->vd", z, bases)
 
 
-def count_inverted(vertices: np.ndarray, moved: np.ndarray, faces: np.ndarray, tolerance: float = 1e-12) -> int:
+def count_inverted(vertices: np.ndarray, moved: np.ndarray, faces: np.ndarray, tolerance: float = 1e-12,
+                   min_quality: float = DEGENERATE_QUALITY) -> int:
     """Triangles whose normal flips or whose area collapses (below ``tolerance`` x the mean area) when
-    (V, 3) ``vertices`` move to ``moved``."""
+    (V, 3) ``vertices`` move to ``moved``.
+
+    Triangles already degenerate before the move (:func:`triangle_quality` under
+    ``min_quality``: convex hulls triangulate coplanar points with zero-area
+    faces) have no reliable orientation and are not counted.
+    """
     def normals(v: np.ndarray) -> np.ndarray:
         return np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
 
     before, after = normals(vertices), normals(moved)
     area_before, area_after = np.linalg.norm(before, axis=1), np.linalg.norm(after, axis=1)
     ok = area_before > tolerance * max(area_before.mean(), 1e-300)
+    ok &= triangle_quality(vertices, faces) >= min_quality
     flipped = np.einsum("ij,ij->i", before, after) <= 0
     collapsed = area_after <= tolerance * max(area_before.mean(), 1e-300)
     return int((ok & (flipped | collapsed)).sum())

@@ -8,9 +8,11 @@ Writes one JSON file with:
   link's bounding-box diagonal) and the number of pieces, with medians;
 - validity: every object converted with piece and with hull collision, loaded
   in MuJoCo and PyBullet and swept, contacts measured per mesh pair and per
-  body pair; pass rates and failures;
+  body pair; pass rates and failures; which links ``convert`` decomposed again
+  finer because the default pieces collided, and the conversion time;
 - Scissors: worst new penetration over the sweep and where, with the default
-  pieces, fine pieces, CoACD's pieces without refitting, and hulls;
+  pieces (refined where they collide), fine pieces everywhere and CoACD's pieces
+  without refitting (neither refined), and hulls;
 - correspondence: Laptop, Bucket and Scissors, every ordered pair, counterpart
   sizes and the part-name agreement rate.
 
@@ -33,7 +35,7 @@ from harness import machine, parser, peak_rss_mb
 from artiaug.decompose.convex import DecomposeConfig, fidelity, link_mesh
 from artiaug.io.dataset import find_objects, load_object
 from artiaug.io.pieces import read_correspondence
-from artiaug.pipeline import convert, decompose, ingest, link_pieces
+from artiaug.pipeline import FINE_PIECES, convert, decompose, ingest, link_pieces
 from artiaug.validate import ValidateConfig, validate_asset
 
 FINE = DecomposeConfig(threshold=0.02, max_pieces=48, preprocess_resolution=50, mcts_iterations=150, mcts_depth=3)
@@ -93,14 +95,18 @@ def _validity(folders: list[Path], out: Path) -> tuple[list[dict], dict]:
     for folder in folders:
         row = {"id": folder.name}
         for collision in ("pieces", "hull"):
+            t0 = time.perf_counter()
             exported = convert(folder, out / collision / folder.name, collision=collision)
+            row[f"{collision}_convert_s"] = round(time.perf_counter() - t0, 1)
+            if collision == "pieces":
+                row["refined"] = json.loads((exported / "meta.json").read_text())["artiaug"].get("refined", {})
             for contacts in ("geoms", "bodies"):
                 report = validate_asset(exported, ValidateConfig(contacts=contacts))
                 row[f"{collision}/{contacts}"] = {
                     "passed": report.passed, "failed_checks": [c.name for c in report.checks if not c.passed],
                     **_where(report)}
         rows.append(row)
-    summary = {}
+    summary: dict = {"refined_objects": sorted(r["id"] for r in rows if r["refined"])}
     for mode in modes:
         summary[mode] = {
             "passed": sum(r[mode]["passed"] for r in rows),
@@ -116,9 +122,10 @@ def _scissors(folders: list[Path], out: Path) -> list[dict]:
     rows = []
     for folder in folders:
         row = {"id": folder.name}
-        for name, config in (("pieces", DecomposeConfig()), ("fine_pieces", FINE), ("unrefitted_coacd", UNREFITTED)):
-            report = validate_asset(convert(folder, out / name / folder.name, decompose_config=config),
-                                    ValidateConfig())
+        for name, config, refine in (("pieces", DecomposeConfig(), FINE_PIECES), ("fine_pieces", FINE, None),
+                                     ("unrefitted_coacd", UNREFITTED, None)):
+            report = validate_asset(convert(folder, out / name / folder.name, decompose_config=config,
+                                            refine=refine), ValidateConfig())
             row[name] = {"passed": report.passed, **_where(report)}
         report = validate_asset(convert(folder, out / "hull" / folder.name, collision="hull"), ValidateConfig())
         row["hull"] = {"passed": report.passed, **_where(report)}
