@@ -34,7 +34,7 @@ from artiaug.io.pieces import (
     write_object_pieces,
 )
 from artiaug.io.workfolder import read_json, write_json
-from artiaug.simready import Hull, SimReadyConfig, make_sim_ready
+from artiaug.simready import Hull, SimReadyAsset, SimReadyConfig, make_sim_ready
 from artiaug.transforms import apply, invert
 from artiaug.validate import AssetReport, Check, ValidateConfig, validate_asset
 
@@ -220,15 +220,14 @@ def convert(object_dir: Path, out: Path, *, config: SimReadyConfig | None = None
     asset = load_object(object_dir)
     config = config or SimReadyConfig()
     provenance: dict = {"stage": "convert", "source": str(Path(object_dir).resolve()), "collision": collision}
-    collisions = None
-    if collision == "pieces":
-        decompose_config = decompose_config or DecomposeConfig()
-        pieces = {lp.link: lp.pieces for lp in link_pieces([asset], decompose_config, jobs)}
-        provenance["decompose"] = asdict(decompose_config)
-        if refine is not None:
-            pieces, provenance["refined"] = _refine(asset, pieces, config, refine, validate_config, jobs)
-        collisions = pieces_in_link_frames(asset, pieces)
-    sim = make_sim_ready(asset, config, collisions=collisions)
+    if collision == "hull":
+        return write_asset(make_sim_ready(asset, config), out, force=force, provenance=provenance)
+    decompose_config = decompose_config or DecomposeConfig()
+    pieces = {lp.link: lp.pieces for lp in link_pieces([asset], decompose_config, jobs)}
+    provenance["decompose"] = asdict(decompose_config)
+    sim = make_sim_ready(asset, config, collisions=pieces_in_link_frames(asset, pieces))
+    if refine is not None:
+        sim, provenance["refined"] = _refine(asset, sim, pieces, config, refine, validate_config, jobs)
     return write_asset(sim, out, force=force, provenance=provenance)
 
 
@@ -243,21 +242,23 @@ def body_links(asset: Asset, body: str) -> list[str]:
     return [name for name in asset.links if owner(name) == body]
 
 
-def _refine(asset: Asset, pieces: dict[str, list[Hull]], config: SimReadyConfig, fine: DecomposeConfig,
-            validate_config: ValidateConfig | None, jobs: int | None) -> tuple[dict[str, list[Hull]], dict]:
-    """``pieces`` with the links of every failing body pair decomposed again with ``fine``, and a record."""
+def _refine(asset: Asset, sim: SimReadyAsset, pieces: dict[str, list[Hull]], config: SimReadyConfig,
+            fine: DecomposeConfig, validate_config: ValidateConfig | None,
+            jobs: int | None) -> tuple[SimReadyAsset, dict]:
+    """``sim`` (collision from ``pieces``) swept; if a body pair fails, the asset again with the
+    links of every failing pair decomposed with ``fine``. Returns the asset and a record."""
     with tempfile.TemporaryDirectory(prefix="artiaug-refine-") as tmp:
-        sim = make_sim_ready(asset, config, collisions=pieces_in_link_frames(asset, pieces))
         report = validate_asset(write_asset(sim, Path(tmp) / "asset"), validate_config)
     links = sorted({name for p in report.failures for body in (p.body_a, p.body_b)
                     for name in body_links(asset, body) if pieces.get(name)})
     if not links:
-        return pieces, {}
+        return sim, {}
     log.info("%s: %s penetrate with the default pieces; decomposing %s finer", asset.object_id,
              ", ".join(f"{p.body_a}|{p.body_b}" for p in report.failures), ", ".join(links))
     finer = {lp.link: lp.pieces for lp in link_pieces([asset], fine, jobs, only=set(links))}
-    return {**pieces, **finer}, {"links": links, "decompose": asdict(fine),
-                                 "failures": [f"{p.body_a}|{p.body_b} {p.fraction:.2%}" for p in report.failures]}
+    refined = make_sim_ready(asset, config, collisions=pieces_in_link_frames(asset, {**pieces, **finer}))
+    return refined, {"links": links, "decompose": asdict(fine),
+                     "failures": [f"{p.body_a}|{p.body_b} {p.fraction:.2%}" for p in report.failures]}
 
 
 @dataclass
