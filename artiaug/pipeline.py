@@ -232,14 +232,11 @@ def convert(object_dir: Path, out: Path, *, config: SimReadyConfig | None = None
 
 
 def body_links(asset: Asset, body: str) -> list[str]:
-    """The links that MuJoCo fuses into ``body``: links joined to it by fixed joints (``world``: to the root)."""
-    def owner(link: str) -> str:
-        joint = asset.parent_joint(link)
-        while joint is not None and not joint.movable:
-            link, joint = joint.parent, asset.parent_joint(joint.parent)
-        return "world" if joint is None else link
-
-    return [name for name in asset.links if owner(name) == body]
+    """The links that MuJoCo fuses into ``body``: the links of the part it tops (``world``: the root part)."""
+    for part in parts(asset):
+        if (part.top if part.joint is not None else "world") == body:
+            return part.links
+    return []
 
 
 def _refine(asset: Asset, sim: SimReadyAsset, pieces: dict[str, list[Hull]], config: SimReadyConfig,
