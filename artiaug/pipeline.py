@@ -19,7 +19,15 @@ from pathlib import Path
 import numpy as np
 
 from artiaug.asset import Asset
-from artiaug.decompose.convex import DecomposeConfig, LinkMesh, cache_key, decompose_mesh, link_mesh, sample_surface
+from artiaug.decompose.convex import (
+    DecomposeConfig,
+    LinkMesh,
+    cache_key,
+    decompose_mesh,
+    link_mesh,
+    sample_outer_surface,
+    sample_surface,
+)
 from artiaug.decompose.correspond import Box, best_mirror, majority, own_piece, part_label, refine_affine, transfer
 from artiaug.errors import ArtiaugError, DatasetError
 from artiaug.ingest import Group, build_groups, parts
@@ -306,7 +314,8 @@ def _object_pieces(asset: Asset, found: list[LinkPieces], config: DecomposeConfi
             pieces.append(hull)
             piece_link.append(i)
         rng = np.random.default_rng([config.seed, zlib.crc32(f"{asset.object_id}/{name}".encode())])
-        points, face = sample_surface(mesh.vertices, mesh.faces, config.samples, rng)
+        draw = sample_outer_surface if config.outer_only else sample_surface
+        points, face = draw(mesh.vertices, mesh.faces, config.samples, rng)
         names = np.array([part_label(n) or "" for n in mesh.visual_names], dtype=str)
         samples.append(points)
         sample_link.append(np.full(len(points), i, dtype=np.int64))

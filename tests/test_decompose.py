@@ -12,9 +12,13 @@ from artiaug.decompose.convex import (
     decompose_mesh,
     fidelity,
     link_mesh,
+    outer_mask,
     plane_equations,
+    sample_outer_surface,
+    sample_surface,
 )
 from artiaug.decompose.correspond import Box, best_mirror, majority, own_piece, part_label, transfer
+from artiaug.ingest import parts
 from artiaug.io.dataset import load_object
 from artiaug.io.pieces import (
     ObjectPieces,
@@ -236,3 +240,45 @@ def test_own_piece_and_labels():
     assert part_label("blade-5") == "blade" and part_label("other_leaf-16.2") == "other_leaf"
     assert majority(np.array(["a", "", "b", "b"]), np.array([0, 1, 2, 3])) == "b"
     assert majority(np.array(["", ""]), np.array([0, 1])) is None
+
+
+def test_outer_samples_leave_out_a_panel_buried_in_its_frame():
+    frame = _box((0, 0, 0), (0.3, 0.2, 0.02))
+    panel = _box((0.02, 0.02, 0.005), (0.28, 0.18, 0.015))  # wholly inside the frame
+    mesh = trimesh.util.concatenate([frame, panel])
+    vertices, faces = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    rng = np.random.default_rng(0)
+    everywhere, face = sample_surface(vertices, faces, 4000, rng)
+    on_panel = face >= len(frame.faces)
+    assert 0.3 < on_panel.mean() < 0.5  # the panel holds a third of the area
+    assert not outer_mask(vertices, faces, everywhere[on_panel]).any()
+    assert outer_mask(vertices, faces, everywhere[~on_panel]).all()
+    points, face = sample_outer_surface(vertices, faces, 2000, rng)
+    assert points.shape == (2000, 3) and (face < len(frame.faces)).all()
+
+
+def test_outer_samples_reach_the_inside_of_an_open_box():
+    walls = [_box((0, 0, 0), (0.2, 0.2, 0.01)), _box((0, 0, 0), (0.01, 0.2, 0.2)), _box((0.19, 0, 0), (0.2, 0.2, 0.2)),
+             _box((0, 0, 0), (0.2, 0.01, 0.2)), _box((0, 0.19, 0), (0.2, 0.2, 0.2))]  # no lid
+    mesh = trimesh.util.concatenate(walls)
+    vertices, faces = np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    points, _ = sample_outer_surface(vertices, faces, 3000, np.random.default_rng(1))
+    inside_floor = (np.abs(points[:, 2] - 0.01) < 1e-9) & (np.abs(points[:, :2] - 0.1) < 0.08).all(axis=1)
+    assert inside_floor.sum() > 50  # the floor is seen through the opening
+
+
+def test_outer_samples_give_laptop_lids_the_same_frame_share(shared_dataset: Path):
+    """11854's screen panel is a closed slab set into the lid frame; 10098's is not. On the
+    whole surface their lids differ by more than 20 points of frame share, on the outer one by few."""
+    share = {}
+    for oid in ("10098", "11854"):
+        asset = load_object(shared_dataset / oid)
+        lid = next(p for p in parts(asset) if any("screen" in (v.name or "") for n in p.links
+                                                    for v in asset.links[n].visuals))
+        mesh = link_mesh(asset, lid.top)
+        labels = np.array([part_label(n) or "" for n in mesh.visual_names])
+        for name, draw in (("whole", sample_surface), ("outer", sample_outer_surface)):
+            _, face = draw(mesh.vertices, mesh.faces, 3000, np.random.default_rng(0))
+            share[oid, name] = float((labels[mesh.face_visual[face]] == "screen_frame").mean())
+    assert abs(share["10098", "whole"] - share["11854", "whole"]) > 0.2
+    assert abs(share["10098", "outer"] - share["11854", "outer"]) < 0.05

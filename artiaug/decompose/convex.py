@@ -18,7 +18,7 @@ from artiaug.simready import Hull, convex_hull
 
 log = logging.getLogger(__name__)
 
-_NOT_IN_KEY = ("samples", "min_points")  # settings that do not change the pieces
+_NOT_IN_KEY = ("samples", "outer_only", "min_points")  # settings that do not change the pieces
 
 
 @dataclass(frozen=True)
@@ -40,6 +40,7 @@ class DecomposeConfig:
         refit_margin: fraction of the link's bounding-box diagonal by which each
             piece reaches past its cut planes when it is refitted to the surface.
         samples: surface points drawn per link for the correspondence.
+        outer_only: draw them on the outer surface only (see :func:`sample_outer_surface`).
         min_points: smallest counterpart of a piece; smaller ones are topped up and flagged.
     """
 
@@ -55,6 +56,7 @@ class DecomposeConfig:
     refit: bool = True
     refit_margin: float = 2e-3
     samples: int = 4096
+    outer_only: bool = True
     min_points: int = 16
 
 
@@ -223,6 +225,61 @@ def sample_surface(vertices: np.ndarray, faces: np.ndarray, count: int,
     s = np.sqrt(r1)
     points = (1 - s)[:, None] * tri[face, 0] + (s * (1 - r2))[:, None] * tri[face, 1] + (s * r2)[:, None] * tri[face, 2]
     return points, face
+
+
+def _ray_directions() -> np.ndarray:
+    """(26, 3) unit directions to the faces, edges and corners of a cube around the origin."""
+    grid = np.stack(np.meshgrid(*([np.array([-1.0, 0.0, 1.0])] * 3), indexing="ij"), axis=-1).reshape(-1, 3)
+    grid = grid[np.abs(grid).sum(axis=1) > 0]
+    return grid / np.linalg.norm(grid, axis=1, keepdims=True)
+
+
+OUTER_DIRECTIONS = _ray_directions()
+
+
+def outer_mask(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, offset: float = 1e-4) -> np.ndarray:
+    """(N,) whether each of the (N, 3) ``points`` on the mesh can be seen from outside it.
+
+    A point is outer when a ray from it along one of :data:`OUTER_DIRECTIONS`
+    leaves the mesh without hitting it. Surfaces buried inside the part, such
+    as the back of a screen panel set into its frame or faces of overlapping
+    visuals, are not. The rays start ``offset`` x the mesh's bounding-box
+    diagonal along their direction, off the surface they start on.
+    """
+    import trimesh
+
+    points = np.asarray(points, np.float64)
+    if not len(points) or not len(faces):
+        return np.ones(len(points), dtype=bool)
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    step = offset * float(np.linalg.norm(np.ptp(vertices, axis=0)))
+    directions = np.repeat(OUTER_DIRECTIONS, len(points), axis=0)
+    origins = np.tile(points, (len(OUTER_DIRECTIONS), 1)) + step * directions
+    hit = mesh.ray.intersects_any(origins, directions).reshape(len(OUTER_DIRECTIONS), len(points))
+    return ~hit.all(axis=0)
+
+
+def sample_outer_surface(vertices: np.ndarray, faces: np.ndarray, count: int, rng: np.random.Generator,
+                         rounds: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` area-weighted points on the outer surface of a mesh -> ((count, 3) points, (count,) face).
+
+    Draws on the whole surface and keeps the points :func:`outer_mask` accepts,
+    for up to ``rounds`` draws. A mesh whose outer surface is too small to give
+    ``count`` points that way (under a 1 / ``rounds`` share of its area) is
+    sampled on its whole surface instead, so every link keeps its samples.
+    """
+    points, face = [], []
+    kept = 0
+    for _ in range(rounds):
+        p, f = sample_surface(vertices, faces, count, rng)
+        keep = outer_mask(vertices, faces, p)
+        points.append(p[keep])
+        face.append(f[keep])
+        kept += int(keep.sum())
+        if kept >= count:
+            return np.concatenate(points)[:count], np.concatenate(face)[:count]
+    log.debug("outer surface too small for %d samples (%d found): sampling the whole surface", count, kept)
+    return sample_surface(vertices, faces, count, rng)
 
 
 def plane_equations(hull: Hull) -> np.ndarray:
