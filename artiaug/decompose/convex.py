@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -235,9 +236,27 @@ def _ray_directions() -> np.ndarray:
 
 
 OUTER_DIRECTIONS = _ray_directions()
+OUTER_OFFSET = 1e-4  # where the rays start, as a fraction of the mesh's bounding-box diagonal
 
 
-def outer_mask(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, offset: float = 1e-4) -> np.ndarray:
+def _outer_rays(vertices: np.ndarray, faces: np.ndarray, offset: float) -> Callable[[np.ndarray], np.ndarray]:
+    """A function (N, 3) points -> (N,) outer flags for one mesh, its ray scene built once."""
+    import trimesh
+
+    intersector = trimesh.Trimesh(vertices, faces, process=False).ray
+    step = offset * float(np.linalg.norm(np.ptp(vertices, axis=0)))
+
+    def outer(points: np.ndarray) -> np.ndarray:
+        directions = np.repeat(OUTER_DIRECTIONS, len(points), axis=0)
+        origins = np.tile(points, (len(OUTER_DIRECTIONS), 1)) + step * directions
+        hit = intersector.intersects_any(origins, directions).reshape(len(OUTER_DIRECTIONS), len(points))
+        return ~hit.all(axis=0)
+
+    return outer
+
+
+def outer_mask(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray,
+               offset: float = OUTER_OFFSET) -> np.ndarray:
     """(N,) whether each of the (N, 3) ``points`` on the mesh can be seen from outside it.
 
     A point is outer when a ray from it along one of :data:`OUTER_DIRECTIONS`
@@ -246,17 +265,10 @@ def outer_mask(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, offs
     visuals, are not. The rays start ``offset`` x the mesh's bounding-box
     diagonal along their direction, off the surface they start on.
     """
-    import trimesh
-
     points = np.asarray(points, np.float64)
     if not len(points) or not len(faces):
         return np.ones(len(points), dtype=bool)
-    mesh = trimesh.Trimesh(vertices, faces, process=False)
-    step = offset * float(np.linalg.norm(np.ptp(vertices, axis=0)))
-    directions = np.repeat(OUTER_DIRECTIONS, len(points), axis=0)
-    origins = np.tile(points, (len(OUTER_DIRECTIONS), 1)) + step * directions
-    hit = mesh.ray.intersects_any(origins, directions).reshape(len(OUTER_DIRECTIONS), len(points))
-    return ~hit.all(axis=0)
+    return _outer_rays(vertices, faces, offset)(points)
 
 
 def sample_outer_surface(vertices: np.ndarray, faces: np.ndarray, count: int, rng: np.random.Generator,
@@ -268,11 +280,14 @@ def sample_outer_surface(vertices: np.ndarray, faces: np.ndarray, count: int, rn
     ``count`` points that way (under a 1 / ``rounds`` share of its area) is
     sampled on its whole surface instead, so every link keeps its samples.
     """
+    if not len(faces):
+        return sample_surface(vertices, faces, count, rng)
+    outer = _outer_rays(vertices, faces, OUTER_OFFSET)
     points, face = [], []
     kept = 0
     for _ in range(rounds):
         p, f = sample_surface(vertices, faces, count, rng)
-        keep = outer_mask(vertices, faces, p)
+        keep = outer(p)
         points.append(p[keep])
         face.append(f[keep])
         kept += int(keep.sum())
