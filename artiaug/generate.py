@@ -542,7 +542,8 @@ def train_shots(work: Path, shots: list[str], settings: Settings, device: str = 
     fingerprint = read_json(work / "decompose.json").get("fingerprint")
     if _train_current(work, shots, settings, fingerprint):
         return None
-    config = replace(FINE_TUNE, epochs=settings.train.epochs, lr=settings.train.lr, seed=settings.seed)
+    config = replace(FINE_TUNE, epochs=settings.train.epochs, lr=settings.train.lr, seed=settings.seed,
+                     freeze_encoder=settings.train.freeze_encoder)
     return fine_tune(work, members=shots, config=config, max_pairs=settings.train.max_pairs, device=device,
                      progress=progress, provenance={"decompose": fingerprint, "settings": asdict(settings.train)})
 

@@ -117,7 +117,7 @@ def subsample(pairs: Pairs, limit: int, seed: int) -> Pairs:
     return [pairs[i] for i in sorted(np.random.default_rng(seed).permutation(len(pairs))[:limit])]
 
 
-FINE_TUNE = TrainConfig(epochs=TrainSettings.epochs, lr=TrainSettings.lr)
+FINE_TUNE = TrainConfig(epochs=TrainSettings.epochs, lr=TrainSettings.lr, freeze_encoder=TrainSettings.freeze_encoder)
 
 
 def fine_tune(work: Path, *, weights: Path | None = None, members: list[str] | None = None,

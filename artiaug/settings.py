@@ -4,7 +4,7 @@ A file may hold any of these tables (every key optional)::
 
     [augment]    shots, per_shape, seed, blend, min_quality, max_redraws, sheet
     [decompose]  any field of DecomposeConfig (threshold, max_pieces, ...)
-    [train]      epochs, max_pairs, lr
+    [train]      epochs, max_pairs, lr, freeze_encoder
     [sync]       any field of SyncConfig (code_dim, components, covariance_reg, spread, ...)
     [validate]   steps, tolerance, contacts, states (fractions of each other joint's range
                  at which it sits while one joint sweeps, besides its limits)
@@ -29,7 +29,7 @@ from artiaug.validate import ValidateConfig
 
 @dataclass(frozen=True)
 class TrainSettings:
-    """Fine-tuning: epochs, most (piece, counterpart) pairs, Adam learning rate.
+    """Fine-tuning: epochs, most (piece, counterpart) pairs, Adam learning rate, whether the encoder stays fixed.
 
     ``artiaug train`` fine-tunes with the same defaults (:data:`artiaug.learning.FINE_TUNE` is built from them).
     """
@@ -37,6 +37,7 @@ class TrainSettings:
     epochs: int = 8
     max_pairs: int = 200
     lr: float = 1e-3
+    freeze_encoder: bool = True
 
 
 @dataclass(frozen=True)

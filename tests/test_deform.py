@@ -14,6 +14,7 @@ from artiaug.deform.mvc import mean_value_coordinates, mean_value_coordinates_to
 from artiaug.deform.network import BasisNetwork, NetworkConfig, load_checkpoint, save_checkpoint, select_device
 from artiaug.deform.train import TrainConfig, mean_fit, prepare_pairs, train
 from artiaug.errors import ArtiaugError
+from artiaug.learning import FINE_TUNE
 from artiaug.simready import Hull, convex_hull
 
 
@@ -167,6 +168,20 @@ def test_training_lowers_the_fitted_chamfer():
     assert len(history.chamfer) == 12 and history.chamfer[-1] < history.chamfer[0]
     after = mean_fit(net, pairs, torch.device("cpu"), config)
     assert after < before < 0.5 * untouched
+
+
+def test_fine_tuning_keeps_the_encoder():
+    pairs = prepare_pairs([(p.source, p.target) for p in make_corpus(8, seed=6)], 512, seed=0)
+    net = BasisNetwork(NetworkConfig(points=512))
+    encoder = [t.clone() for t in net.encoder.state_dict().values()]
+    decoder = [t.clone() for t in net.decoder.state_dict().values()]
+    config = TrainConfig(epochs=3, batch=4, lr=1e-3, loss_points=256, freeze_encoder=True)
+    before = mean_fit(net, pairs, torch.device("cpu"), config)
+    train(net, pairs, config, torch.device("cpu"))
+    assert all(torch.equal(a, b) for a, b in zip(encoder, net.encoder.state_dict().values(), strict=True))
+    assert not all(torch.equal(a, b) for a, b in zip(decoder, net.decoder.state_dict().values(), strict=True))
+    assert mean_fit(net, pairs, torch.device("cpu"), config) < before
+    assert FINE_TUNE.freeze_encoder and not TrainConfig().freeze_encoder
 
 
 def test_corpus_is_deterministic():

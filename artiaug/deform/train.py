@@ -36,6 +36,8 @@ class TrainConfig:
         loss_points: points of each piece and target used in the Chamfer loss.
         solver_rounds, regularisation: see :func:`~artiaug.deform.fit.fit_coefficients`.
         seed: every random choice (sampling, batches, initial weights).
+        freeze_encoder: train the decoder only and keep the point encoder as it is
+            (fine-tuning: the pre-trained features stay, the bases adapt).
     """
 
     epochs: int = 20
@@ -48,6 +50,7 @@ class TrainConfig:
     solver_rounds: int = 6
     regularisation: float = 1e-3
     seed: int = 0
+    freeze_encoder: bool = False
 
 
 @dataclass
@@ -142,7 +145,8 @@ def train(network: BasisNetwork, pairs: list[TrainingPair], config: TrainConfig,
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     network.to(device)
-    optimiser = torch.optim.Adam(network.parameters(), lr=config.lr)
+    trained = network.decoder if config.freeze_encoder else network
+    optimiser = torch.optim.Adam(trained.parameters(), lr=config.lr)
     schedule = torch.optim.lr_scheduler.StepLR(optimiser, step_size=max(config.halve_every, 1), gamma=0.5)
     history = TrainLog()
     start = time.perf_counter()

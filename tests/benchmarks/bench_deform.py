@@ -8,8 +8,9 @@ target's bounding-box diagonal). Variants:
 
 (a) no deformation; (b) one cage per link (the link's hull, no hierarchy),
 fine-tuned bases; (c) bases from a network trained from scratch on the
-category only; (d) pre-trained bases, not fine-tuned; (e) pre-trained and
-fine-tuned. Coefficients are fitted without inverting a piece triangle (see
+category only (encoder and decoder, same epochs and pairs); (d) pre-trained
+bases, not fine-tuned; (e) pre-trained and fine-tuned as ``artiaug train``
+does it (the decoder only). Coefficients are fitted without inverting a piece triangle (see
 :func:`~artiaug.deform.fit.fit_coefficients`); the inverted or collapsed piece
 triangles of each variant are counted all the same, with the fine-tuning time. Pieces come from the user's piece cache.
 """
@@ -19,6 +20,7 @@ from __future__ import annotations
 import json
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -133,7 +135,8 @@ def _category(data: Path, category: str, root: Path, config: TrainConfig) -> dic
     scratch = BasisNetwork(NetworkConfig())
     t0 = time.perf_counter()
     scratch_pairs = subsample(category_pairs(work, shots), 200, config.seed)  # what fine_tune takes
-    train(scratch, prepare_pairs(scratch_pairs, scratch.config.points, config.seed), config, torch.device("cpu"))
+    train(scratch, prepare_pairs(scratch_pairs, scratch.config.points, config.seed),
+          replace(config, freeze_encoder=False), torch.device("cpu"))  # a random encoder must learn
     scratch_s = time.perf_counter() - t0
     networks = {"c_scratch": scratch, "d_pretrained": pretrained, "e_finetuned": finetuned}
     scores: dict[str, list[float]] = {v: [] for v in VARIANTS}
