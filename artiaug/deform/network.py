@@ -38,7 +38,14 @@ class BasisNetwork(nn.Module):
             nn.Linear(width + 3, 256), nn.ReLU(), nn.Linear(256, 128), nn.ReLU(), nn.Linear(128, 3 * config.bases))
 
     def forward(self, points: torch.Tensor, cage: torch.Tensor) -> torch.Tensor:
-        code = self.encoder(points.transpose(1, 2)).max(dim=2).values  # (B, width)
+        return self.decode(self.encode(points), cage)
+
+    def encode(self, points: torch.Tensor) -> torch.Tensor:
+        """(B, N, 3) points -> (B, width) point codes."""
+        return self.encoder(points.transpose(1, 2)).max(dim=2).values
+
+    def decode(self, code: torch.Tensor, cage: torch.Tensor) -> torch.Tensor:
+        """(B, width) point codes and (B, 42, 3) cage vertices -> (B, K, 42, 3) bases."""
         b, v, _ = cage.shape
         features = torch.cat([cage, code[:, None, :].expand(b, v, -1)], dim=2)
         out = self.decoder(features).reshape(b, v, self.config.bases, 3)

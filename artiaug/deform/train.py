@@ -139,6 +139,18 @@ def regularisers(bases: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return (off**2).mean(), flat.abs().mean()
 
 
+def _frozen_codes(network: BasisNetwork, pairs: list[TrainingPair], device: torch.device,
+                  batch: int = 32) -> torch.Tensor:
+    """(P, width) point codes of every pair's piece, computed once: a frozen encoder gives the same codes each step."""
+    network.eval()
+    out = []
+    with torch.no_grad():
+        for i in range(0, len(pairs), batch):
+            pts = np.stack([p.piece.points for p in pairs[i:i + batch]])
+            out.append(network.encode(torch.tensor(pts, dtype=torch.float32, device=device)))
+    return torch.cat(out) if out else torch.zeros((0, network.config.bottleneck), device=device)
+
+
 def train(network: BasisNetwork, pairs: list[TrainingPair], config: TrainConfig, device: torch.device,
           progress: Callable[[int, float], None] | None = None) -> TrainLog:
     """Alternate z-steps and theta-steps for ``config.epochs`` epochs; ``progress(epoch, loss)`` after each."""
@@ -147,6 +159,7 @@ def train(network: BasisNetwork, pairs: list[TrainingPair], config: TrainConfig,
     network.to(device)
     trained = network.decoder if config.freeze_encoder else network
     optimiser = torch.optim.Adam(trained.parameters(), lr=config.lr)
+    codes = _frozen_codes(network, pairs, device) if config.freeze_encoder else None
     schedule = torch.optim.lr_scheduler.StepLR(optimiser, step_size=max(config.halve_every, 1), gamma=0.5)
     history = TrainLog()
     start = time.perf_counter()
@@ -158,8 +171,13 @@ def train(network: BasisNetwork, pairs: list[TrainingPair], config: TrainConfig,
         for i in range(0, len(order), config.batch):
             idx = order[i:i + config.batch]
             chunk = [pairs[j] for j in idx]
-            pts = torch.tensor(np.stack([p.piece.points for p in chunk]), dtype=torch.float32, device=device)
+            rows = torch.as_tensor(idx, device=device)
             cage = torch.tensor(np.stack([p.piece.cage for p in chunk]), dtype=torch.float32, device=device)
+            if codes is None:
+                pts = torch.tensor(np.stack([p.piece.points for p in chunk]), dtype=torch.float32, device=device)
+                bases = network(pts, cage)  # (B, K, 42, 3)
+            else:
+                bases = network.decode(codes[rows], cage)
             sub = [rng.choice(len(p.piece.points), config.loss_points, replace=False) for p in chunk]
             w = torch.tensor(np.stack([p.piece.weights[s] for p, s in zip(chunk, sub, strict=True)]),
                              dtype=torch.float32, device=device)
@@ -167,8 +185,7 @@ def train(network: BasisNetwork, pairs: list[TrainingPair], config: TrainConfig,
                                dtype=torch.float32, device=device)
             tgt = torch.tensor(np.stack([p.target[rng.choice(len(p.target), config.loss_points)] for p in chunk]),
                                dtype=torch.float32, device=device)
-            bases = network(pts, cage)  # (B, K, 42, 3)
-            offsets = torch.einsum("bk,bkvd->bvd", z[torch.as_tensor(idx, device=device)], bases)
+            offsets = torch.einsum("bk,bkvd->bvd", z[rows], bases)
             moved = src + w @ offsets
             fit = _chamfer_torch(moved, tgt).mean()
             orth, sparse = regularisers(bases)
