@@ -87,17 +87,27 @@ def prepare_pairs(pairs: list[tuple[Hull, np.ndarray]], points: int, seed: int) 
     return out
 
 
-def predict_bases(network: BasisNetwork, pieces: list[PreparedPiece], device: torch.device,
-                  batch: int = 32) -> np.ndarray:
-    """(P, K, 42, 3) bases of every piece, no gradients."""
+def encode_pieces(network: BasisNetwork, pieces: list[PreparedPiece], device: torch.device,
+                  batch: int = 32) -> torch.Tensor:
+    """(P, width) point codes of every piece, no gradients."""
     network.eval()
     out = []
     with torch.no_grad():
         for i in range(0, len(pieces), batch):
-            chunk = pieces[i:i + batch]
-            pts = torch.tensor(np.stack([p.points for p in chunk]), dtype=torch.float32, device=device)
-            cage = torch.tensor(np.stack([p.cage for p in chunk]), dtype=torch.float32, device=device)
-            out.append(network(pts, cage).double().cpu().numpy())
+            pts = np.stack([p.points for p in pieces[i:i + batch]])
+            out.append(network.encode(torch.tensor(pts, dtype=torch.float32, device=device)))
+    return torch.cat(out) if out else torch.zeros((0, network.config.bottleneck), device=device)
+
+
+def predict_bases(network: BasisNetwork, pieces: list[PreparedPiece], device: torch.device,
+                  batch: int = 32) -> np.ndarray:
+    """(P, K, 42, 3) bases of every piece, no gradients."""
+    codes = encode_pieces(network, pieces, device, batch)
+    out = []
+    with torch.no_grad():
+        for i in range(0, len(pieces), batch):
+            cage = torch.tensor(np.stack([p.cage for p in pieces[i:i + batch]]), dtype=torch.float32, device=device)
+            out.append(network.decode(codes[i:i + batch], cage).double().cpu().numpy())
     return np.concatenate(out) if out else np.zeros((0, network.config.bases, 42, 3))
 
 
@@ -139,18 +149,6 @@ def regularisers(bases: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return (off**2).mean(), flat.abs().mean()
 
 
-def _frozen_codes(network: BasisNetwork, pairs: list[TrainingPair], device: torch.device,
-                  batch: int = 32) -> torch.Tensor:
-    """(P, width) point codes of every pair's piece, computed once: a frozen encoder gives the same codes each step."""
-    network.eval()
-    out = []
-    with torch.no_grad():
-        for i in range(0, len(pairs), batch):
-            pts = np.stack([p.piece.points for p in pairs[i:i + batch]])
-            out.append(network.encode(torch.tensor(pts, dtype=torch.float32, device=device)))
-    return torch.cat(out) if out else torch.zeros((0, network.config.bottleneck), device=device)
-
-
 def train(network: BasisNetwork, pairs: list[TrainingPair], config: TrainConfig, device: torch.device,
           progress: Callable[[int, float], None] | None = None) -> TrainLog:
     """Alternate z-steps and theta-steps for ``config.epochs`` epochs; ``progress(epoch, loss)`` after each."""
@@ -159,7 +157,7 @@ def train(network: BasisNetwork, pairs: list[TrainingPair], config: TrainConfig,
     network.to(device)
     trained = network.decoder if config.freeze_encoder else network
     optimiser = torch.optim.Adam(trained.parameters(), lr=config.lr)
-    codes = _frozen_codes(network, pairs, device) if config.freeze_encoder else None
+    codes = encode_pieces(network, [p.piece for p in pairs], device) if config.freeze_encoder else None
     schedule = torch.optim.lr_scheduler.StepLR(optimiser, step_size=max(config.halve_every, 1), gamma=0.5)
     history = TrainLog()
     start = time.perf_counter()
