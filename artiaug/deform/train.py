@@ -37,7 +37,8 @@ class TrainConfig:
         solver_rounds, regularisation: see :func:`~artiaug.deform.fit.fit_coefficients`.
         seed: every random choice (sampling, batches, initial weights).
         freeze_encoder: train the decoder only and keep the point encoder as it is
-            (fine-tuning: the pre-trained features stay, the bases adapt).
+            (fine-tuning: the pre-trained features stay, the bases adapt); the point
+            codes are then computed once and each step runs the decoder only.
     """
 
     epochs: int = 20
