@@ -101,9 +101,11 @@ def encode_pieces(network: BasisNetwork, pieces: list[PreparedPiece], device: to
 
 
 def predict_bases(network: BasisNetwork, pieces: list[PreparedPiece], device: torch.device,
-                  batch: int = 32) -> np.ndarray:
-    """(P, K, 42, 3) bases of every piece, no gradients."""
-    codes = encode_pieces(network, pieces, device, batch)
+                  batch: int = 32, codes: torch.Tensor | None = None) -> np.ndarray:
+    """(P, K, 42, 3) bases of every piece, no gradients; ``codes`` (P, width) reuses their
+    :func:`encode_pieces` codes (same ``batch``) where they are already known."""
+    if codes is None:
+        codes = encode_pieces(network, pieces, device, batch)
     out = []
     with torch.no_grad():
         for i in range(0, len(pieces), batch):
@@ -113,9 +115,9 @@ def predict_bases(network: BasisNetwork, pieces: list[PreparedPiece], device: to
 
 
 def _fit(network: BasisNetwork, pairs: list[TrainingPair], device: torch.device,
-         config: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
-    """(P, K, 42, 3) bases and (P, K) fitted coefficients of every pair."""
-    bases = predict_bases(network, [p.piece for p in pairs], device)
+         config: TrainConfig, codes: torch.Tensor | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(P, K, 42, 3) bases and (P, K) fitted coefficients of every pair (``codes``: see :func:`predict_bases`)."""
+    bases = predict_bases(network, [p.piece for p in pairs], device, codes=codes)
     n = config.loss_points  # the samples are in random order: the first n are a random subset
     z = [fit_coefficients(p.piece, b, p.target, config.solver_rounds, config.regularisation, n)
          for p, b in zip(pairs, bases, strict=True)]
@@ -123,9 +125,9 @@ def _fit(network: BasisNetwork, pairs: list[TrainingPair], device: torch.device,
 
 
 def solve_all(network: BasisNetwork, pairs: list[TrainingPair], device: torch.device,
-              config: TrainConfig) -> np.ndarray:
-    """(P, K) coefficients of every pair for the network's current bases."""
-    return _fit(network, pairs, device, config)[1]
+              config: TrainConfig, codes: torch.Tensor | None = None) -> np.ndarray:
+    """(P, K) coefficients of every pair for the network's current bases (``codes``: see :func:`predict_bases`)."""
+    return _fit(network, pairs, device, config, codes)[1]
 
 
 def mean_fit(network: BasisNetwork, pairs: list[TrainingPair], device: torch.device, config: TrainConfig) -> float:
@@ -163,7 +165,7 @@ def train(network: BasisNetwork, pairs: list[TrainingPair], config: TrainConfig,
     history = TrainLog()
     start = time.perf_counter()
     for epoch in range(config.epochs):
-        z = torch.tensor(solve_all(network, pairs, device, config), dtype=torch.float32, device=device)
+        z = torch.tensor(solve_all(network, pairs, device, config, codes), dtype=torch.float32, device=device)
         network.train()
         order = rng.permutation(len(pairs))
         losses, totals = [], []
