@@ -31,6 +31,7 @@ bench: venv
 	$(BIN)/python tests/benchmarks/bench_foundation.py --data $(SHARED) --out tests/benchmarks/results/foundation.json
 	$(BIN)/python tests/benchmarks/bench_decompose.py --data $(SHARED) --out tests/benchmarks/results/decompose.json
 	$(BIN)/python tests/benchmarks/bench_deform.py --data $(SHARED) --out tests/benchmarks/results/deform.json
+	$(BIN)/python tests/benchmarks/bench_deform.py --data $(SHARED) --seed 1 --out tests/benchmarks/results/deform-seed1.json
 	$(BIN)/python tests/benchmarks/bench_augment.py --data $(SHARED) --out tests/benchmarks/results/augment.json
 	for c in Laptop Bucket; do \
 	  $(BIN)/artiaug evaluate $(SHARED) --category $$c --per-shape 10 --out work/evaluate/$$c --work work/evaluate/work-$$c && \

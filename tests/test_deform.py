@@ -128,6 +128,28 @@ def test_fitted_coefficients_never_invert_the_piece():
     assert count_inverted(piece.hull.vertices, moved, piece.hull.faces) == 0
 
 
+def test_a_warm_start_is_never_worse_and_never_inverts():
+    rng = np.random.default_rng(3)
+    piece = prepare_piece(convex_hull(rng.uniform(-1, 1, (200, 3)) * [0.5, 0.2, 0.1], 0.0), 1024, rng)
+    linear = [piece.cage @ np.eye(9)[k].reshape(3, 3) for k in range(9)]  # cage vertices mapped linearly
+    bases = np.stack(linear + [np.broadcast_to(np.eye(3)[d], (42, 3)) for d in range(3)])  # (12, 42, 3)
+    truth = np.concatenate([(np.diag([1.5, -0.4, 0.6]) + 0.3 * rng.normal(size=(3, 3))).ravel(), [0.4, 0, -0.2]])
+    target = deform(piece, bases, truth)
+    cold = fit_coefficients(piece, bases, target)
+    warm = fit_coefficients(piece, bases, target, start=truth)
+    assert chamfer(deform(piece, bases, warm), target) <= chamfer(deform(piece, bases, cold), target)
+    assert chamfer(deform(piece, bases, warm), target) <= chamfer(deform(piece, bases, truth), target) + 1e-15
+
+    wedge = np.array([[-1.0, -1, -1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1], [-0.8, 0.9, 0.9]])
+    piece = prepare_piece(convex_hull(wedge, 0.0), 1024, rng)
+    bases = np.zeros((16, 42, 3))
+    bases[0, :, 0] = -2 * piece.cage[:, 0]  # z = 1 mirrors the cage in x: every triangle flips
+    flipping = np.eye(16)[0]
+    z = fit_coefficients(piece, bases, piece.points * [-1, 1, 1], start=flipping)
+    moved = piece.hull.vertices + piece.hull_weights @ np.einsum("k,kvd->vd", z, bases)
+    assert count_inverted(piece.hull.vertices, moved, piece.hull.faces) == 0
+
+
 def test_count_inverted():
     box = trimesh.creation.box()
     v, f = np.asarray(box.vertices), np.asarray(box.faces)

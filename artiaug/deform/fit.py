@@ -69,17 +69,18 @@ def chamfer(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def solve_coefficients(points: np.ndarray, weights: np.ndarray, bases: np.ndarray, target: np.ndarray,
-                       rounds: int = 6, regularisation: float = 1e-3) -> np.ndarray:
+                       rounds: int = 6, regularisation: float = 1e-3, start: np.ndarray | None = None) -> np.ndarray:
     """(K,) coefficients that deform ``points`` (N, 3) onto ``target`` (M, 3), both normalised.
 
     Each round matches every deformed point to its nearest target point and
     every target point to its nearest deformed point, then solves the
     ridge-regularised least squares for z (``regularisation`` x the mean
     diagonal of the normal matrix), so a degenerate basis cannot make z explode.
+    The first round matches the points deformed by ``start`` (K,), default no deformation.
     """
     a = displacement_basis(weights, bases)  # (N, 3, K)
     k = a.shape[2]
-    z = np.zeros(k)
+    z = np.zeros(k) if start is None else np.asarray(start, np.float64)
     target_tree = cKDTree(target)
     for _ in range(rounds):
         moved = points + a @ z
@@ -94,22 +95,39 @@ def solve_coefficients(points: np.ndarray, weights: np.ndarray, bases: np.ndarra
 
 
 def fit_coefficients(piece: PreparedPiece, bases: np.ndarray, target: np.ndarray, rounds: int = 6,
-                     regularisation: float = 1e-3, points: int | None = None, tries: int = 6) -> np.ndarray:
+                     regularisation: float = 1e-3, points: int | None = None, tries: int = 6,
+                     start: np.ndarray | None = None) -> np.ndarray:
     """(K,) coefficients deforming ``piece`` onto normalised ``target`` without inverting its triangles.
 
     :func:`solve_coefficients` on the first ``points`` samples (all by default);
     while the result flips or collapses a triangle of the piece, the ridge
     weight grows tenfold (up to ``tries`` times), pulling z towards no
-    deformation, which inverts nothing.
+    deformation, which inverts nothing. Given ``start`` (K,), coefficients known
+    to fit well (the last training epoch's), the solve is also run from there,
+    and of the solutions that invert nothing, ``start`` itself included, the one
+    with the lowest Chamfer distance is kept: a training z-step then never
+    leaves a pair worse off than its previous coefficients, where a solve from
+    no deformation alone can fall into a poorer local minimum of the matching.
     """
     n = points or len(piece.points)
-    for _ in range(tries):
-        z = solve_coefficients(piece.points[:n], piece.weights[:n], bases, target, rounds, regularisation)
+    pts, w = piece.points[:n], piece.weights[:n]
+
+    def keeps_orientation(z: np.ndarray) -> bool:
         moved = piece.hull.vertices + piece.hull_weights @ np.einsum("k,kvd->vd", z, bases)
-        if count_inverted(piece.hull.vertices, moved, piece.hull.faces) == 0:
-            return z
-        regularisation *= 10
-    return np.zeros(bases.shape[0])
+        return count_inverted(piece.hull.vertices, moved, piece.hull.faces) == 0
+
+    found, ridge = np.zeros(bases.shape[0]), regularisation
+    for _ in range(tries):
+        z = solve_coefficients(pts, w, bases, target, rounds, ridge)
+        if keeps_orientation(z):
+            found = z
+            break
+        ridge *= 10
+    if start is None:
+        return found
+    warm = solve_coefficients(pts, w, bases, target, rounds, regularisation, start)
+    candidates = [found] + [z for z in (start, warm) if keeps_orientation(z)]
+    return min(candidates, key=lambda z: chamfer(deform(piece, bases, z, pts, w), target))
 
 
 def deform(piece: PreparedPiece, bases: np.ndarray, z: np.ndarray, points: np.ndarray | None = None,

@@ -1,5 +1,9 @@
 """Training the basis network: alternating coefficient solves (z-steps) and network updates (theta-steps).
 
+Each z-step solves from no deformation and from the previous z-step's
+coefficients and keeps the best fit, the previous coefficients included, so it
+never leaves a pair worse off than the coefficients the theta-steps trained with.
+
 Loss of a theta-step, for pairs (piece c, target points Q) with z fixed:
 Chamfer(c deformed by Phi B_theta z, Q) + lambda_orth * L_orth + lambda_sp * L_sp,
 where L_orth is the mean squared dot product between different (normalised)
@@ -114,20 +118,22 @@ def predict_bases(network: BasisNetwork, pieces: list[PreparedPiece], device: to
     return np.concatenate(out) if out else np.zeros((0, network.config.bases, 42, 3))
 
 
-def _fit(network: BasisNetwork, pairs: list[TrainingPair], device: torch.device,
-         config: TrainConfig, codes: torch.Tensor | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(P, K, 42, 3) bases and (P, K) fitted coefficients of every pair (``codes``: see :func:`predict_bases`)."""
+def _fit(network: BasisNetwork, pairs: list[TrainingPair], device: torch.device, config: TrainConfig,
+         codes: torch.Tensor | None = None, start: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(P, K, 42, 3) bases and (P, K) fitted coefficients of every pair (``codes``: see :func:`predict_bases`;
+    ``start`` (P, K): each pair's previous coefficients, see :func:`~artiaug.deform.fit.fit_coefficients`)."""
     bases = predict_bases(network, [p.piece for p in pairs], device, codes=codes)
     n = config.loss_points  # the samples are in random order: the first n are a random subset
-    z = [fit_coefficients(p.piece, b, p.target, config.solver_rounds, config.regularisation, n)
-         for p, b in zip(pairs, bases, strict=True)]
+    starts = [None] * len(pairs) if start is None else list(start)
+    z = [fit_coefficients(p.piece, b, p.target, config.solver_rounds, config.regularisation, n, start=s)
+         for p, b, s in zip(pairs, bases, starts, strict=True)]
     return bases, np.stack(z) if z else np.zeros((0, network.config.bases))
 
 
-def solve_all(network: BasisNetwork, pairs: list[TrainingPair], device: torch.device,
-              config: TrainConfig, codes: torch.Tensor | None = None) -> np.ndarray:
-    """(P, K) coefficients of every pair for the network's current bases (``codes``: see :func:`predict_bases`)."""
-    return _fit(network, pairs, device, config, codes)[1]
+def solve_all(network: BasisNetwork, pairs: list[TrainingPair], device: torch.device, config: TrainConfig,
+              codes: torch.Tensor | None = None, start: np.ndarray | None = None) -> np.ndarray:
+    """(P, K) coefficients of every pair for the network's current bases (``codes``, ``start``: see :func:`_fit`)."""
+    return _fit(network, pairs, device, config, codes, start)[1]
 
 
 def mean_fit(network: BasisNetwork, pairs: list[TrainingPair], device: torch.device, config: TrainConfig) -> float:
@@ -164,8 +170,10 @@ def train(network: BasisNetwork, pairs: list[TrainingPair], config: TrainConfig,
     schedule = torch.optim.lr_scheduler.StepLR(optimiser, step_size=max(config.halve_every, 1), gamma=0.5)
     history = TrainLog()
     start = time.perf_counter()
+    solved = None
     for epoch in range(config.epochs):
-        z = torch.tensor(solve_all(network, pairs, device, config, codes), dtype=torch.float32, device=device)
+        solved = solve_all(network, pairs, device, config, codes, solved)
+        z = torch.tensor(solved, dtype=torch.float32, device=device)
         network.train()
         order = rng.permutation(len(pairs))
         losses, totals = [], []

@@ -165,11 +165,14 @@ def _category(data: Path, category: str, root: Path, config: TrainConfig) -> dic
 
 
 def main() -> None:
-    args = parser(__doc__).parse_args()
+    cli = parser(__doc__)
+    cli.add_argument("--seed", type=int, default=FINE_TUNE.seed,
+                     help="seed of the pairs drawn, the batches, the initial weights and the benchmark's samples")
+    args = cli.parse_args()
     torch.set_num_threads(max(1, torch.get_num_threads()))
-    config = FINE_TUNE
+    config = replace(FINE_TUNE, seed=args.seed)
     _, pretrained_record = load_checkpoint(PRETRAINED)
-    result = {"benchmark": "deformation: source deformed onto target, coefficients solved per piece",
+    result = {"benchmark": "deformation: source deformed onto target, coefficients solved per piece", "seed": args.seed,
               "machine": machine(torch_threads=torch.get_num_threads()),
               "pretrained": {k: pretrained_record.get(k) for k in ("corpus", "seconds", "final_chamfer", "command")},
               "categories": {}}
