@@ -137,8 +137,9 @@ def test_a_warm_start_is_never_worse_and_never_inverts():
     target = deform(piece, bases, truth)
     cold = fit_coefficients(piece, bases, target)
     warm = fit_coefficients(piece, bases, target, start=truth)
-    assert chamfer(deform(piece, bases, warm), target) <= chamfer(deform(piece, bases, cold), target)
     assert chamfer(deform(piece, bases, warm), target) <= chamfer(deform(piece, bases, truth), target) + 1e-15
+    assert chamfer(deform(piece, bases, warm), target) < 0.1 * chamfer(deform(piece, bases, cold), target), \
+        "this large deformation is out of reach of the solve from no deformation, not of the warm one"
 
     wedge = np.array([[-1.0, -1, -1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1], [-0.8, 0.9, 0.9]])
     piece = prepare_piece(convex_hull(wedge, 0.0), 1024, rng)
