@@ -9,7 +9,15 @@ import trimesh
 
 from artiaug.deform.cage import fit_cage, template, winding_numbers
 from artiaug.deform.corpus import SHAPES, make_corpus
-from artiaug.deform.fit import chamfer, count_inverted, deform, fit_coefficients, prepare_piece, solve_coefficients
+from artiaug.deform.fit import (
+    PreparedPiece,
+    chamfer,
+    count_inverted,
+    deform,
+    fit_coefficients,
+    prepare_piece,
+    solve_coefficients,
+)
 from artiaug.deform.mvc import mean_value_coordinates, mean_value_coordinates_torch
 from artiaug.deform.network import BasisNetwork, NetworkConfig, load_checkpoint, save_checkpoint, select_device
 from artiaug.deform.train import TrainConfig, mean_fit, prepare_pairs, train
@@ -113,19 +121,27 @@ def test_solver_stays_bounded_with_degenerate_bases():
     assert np.isfinite(z).all() and np.abs(z).max() < 1e9
 
 
-def test_fitted_coefficients_never_invert_the_piece():
-    rng = np.random.default_rng(2)
+def _mirroring_wedge(rng: np.random.Generator) -> tuple[PreparedPiece, np.ndarray, np.ndarray]:
+    """A wedge piece, bases whose first coefficient at 1 mirrors its cage in x (every triangle flips),
+    and its mirrored samples as the target."""
     wedge = np.array([[-1.0, -1, -1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1], [-0.8, 0.9, 0.9]])
     piece = prepare_piece(convex_hull(wedge, 0.0), 1024, rng)
     bases = np.zeros((16, 42, 3))
-    bases[0, :, 0] = -2 * piece.cage[:, 0]  # z = 1 mirrors the cage in x: every triangle flips
-    mirrored = piece.points * [-1, 1, 1]
-    free = solve_coefficients(piece.points, piece.weights, bases, mirrored, rounds=20, regularisation=1e-9)
-    moved = piece.hull.vertices + piece.hull_weights @ np.einsum("k,kvd->vd", free, bases)
-    assert count_inverted(piece.hull.vertices, moved, piece.hull.faces) > 0
-    z = fit_coefficients(piece, bases, mirrored, rounds=20, regularisation=1e-9)
+    bases[0, :, 0] = -2 * piece.cage[:, 0]
+    return piece, bases, piece.points * [-1, 1, 1]
+
+
+def _inverted(piece: PreparedPiece, bases: np.ndarray, z: np.ndarray) -> int:
     moved = piece.hull.vertices + piece.hull_weights @ np.einsum("k,kvd->vd", z, bases)
-    assert count_inverted(piece.hull.vertices, moved, piece.hull.faces) == 0
+    return count_inverted(piece.hull.vertices, moved, piece.hull.faces)
+
+
+def test_fitted_coefficients_never_invert_the_piece():
+    piece, bases, mirrored = _mirroring_wedge(np.random.default_rng(2))
+    free = solve_coefficients(piece.points, piece.weights, bases, mirrored, rounds=20, regularisation=1e-9)
+    assert _inverted(piece, bases, free) > 0
+    z = fit_coefficients(piece, bases, mirrored, rounds=20, regularisation=1e-9)
+    assert _inverted(piece, bases, z) == 0
 
 
 def test_a_warm_start_is_never_worse_and_never_inverts():
@@ -141,14 +157,10 @@ def test_a_warm_start_is_never_worse_and_never_inverts():
     assert chamfer(deform(piece, bases, warm), target) < 0.1 * chamfer(deform(piece, bases, cold), target), \
         "this large deformation is out of reach of the solve from no deformation, not of the warm one"
 
-    wedge = np.array([[-1.0, -1, -1], [1, -1, -1], [-1, 1, -1], [-1, -1, 1], [-0.8, 0.9, 0.9]])
-    piece = prepare_piece(convex_hull(wedge, 0.0), 1024, rng)
-    bases = np.zeros((16, 42, 3))
-    bases[0, :, 0] = -2 * piece.cage[:, 0]  # z = 1 mirrors the cage in x: every triangle flips
+    piece, bases, mirrored = _mirroring_wedge(rng)
     flipping = np.eye(16)[0]
-    z = fit_coefficients(piece, bases, piece.points * [-1, 1, 1], start=flipping)
-    moved = piece.hull.vertices + piece.hull_weights @ np.einsum("k,kvd->vd", z, bases)
-    assert count_inverted(piece.hull.vertices, moved, piece.hull.faces) == 0
+    assert _inverted(piece, bases, flipping) > 0
+    assert _inverted(piece, bases, fit_coefficients(piece, bases, mirrored, start=flipping)) == 0
 
 
 def test_count_inverted():
