@@ -188,11 +188,13 @@ def validate(
     steps: Annotated[int, typer.Option(help="Joint values per sweep.")] = 64,
     tolerance: Annotated[float, typer.Option(help="Allowed new penetration, fraction of bbox diagonal.")] = 0.01,
     pybullet: Annotated[bool, typer.Option(help="Also load each asset in PyBullet.")] = True,
+    sapien: Annotated[bool, typer.Option(help="Also load each asset in SAPIEN 3 (pip install "
+                                              "'artiaug[sapien]').")] = False,
     contacts: Annotated[str, typer.Option(help="geoms (every pair of collision meshes) or bodies (deepest "
                                                "contact per body pair).")] = "geoms",
 ) -> None:
-    """Load in MuJoCo and PyBullet, sweep every joint, check penetration and dynamics."""
-    config = ValidateConfig(steps=steps, tolerance=tolerance, pybullet=pybullet, contacts=contacts)
+    """Load in MuJoCo and PyBullet (and SAPIEN), sweep every joint, check penetration and dynamics."""
+    config = ValidateConfig(steps=steps, tolerance=tolerance, pybullet=pybullet, sapien=sapien, contacts=contacts)
     with _progress("validate", len(asset_dirs)) as step:
         reports = pipeline.validate(asset_dirs, config, progress=step)
     table = Table(title=f"{sum(r.passed for r in reports)}/{len(reports)} assets pass")

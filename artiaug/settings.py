@@ -7,7 +7,8 @@ A file may hold any of these tables (every key optional)::
     [train]      epochs, max_pairs, lr, freeze_encoder
     [sync]       any field of SyncConfig (code_dim, components, covariance_reg, spread, ...)
     [validate]   steps, tolerance, contacts, states (fractions of each other joint's range
-                 at which it sits while one joint sweeps, besides its limits)
+                 at which it sits while one joint sweeps, besides its limits), pybullet,
+                 sapien (every sample also loaded in SAPIEN 3; needs ``artiaug[sapien]``)
 
 A category with no file runs on the defaults; the articulation states then
 come from the joints' limits alone. The resolved settings are written beside

@@ -1,6 +1,7 @@
 """Integration on the shared PartNet-Mobility sample: every object ingests, converts, loads and articulates;
 the Scissors decompose into pieces that correspond and collide as the real shapes."""
 
+import importlib.util
 import json
 from pathlib import Path
 
@@ -13,6 +14,10 @@ from artiaug.io.urdf import read_urdf
 from artiaug.pipeline import DecomposeSummary, convert, decompose, ingest, validate
 from artiaug.validate import ValidateConfig
 from tests.conftest import assert_same_shape_and_joints
+
+# SAPIEN comes with the dev extra; where it could not be installed the other simulators still count
+SAPIEN = importlib.util.find_spec("sapien") is not None
+LOADS = ("load_mujoco", "load_pybullet", "dynamics", *(("load_sapien",) if SAPIEN else ()))
 
 
 @pytest.fixture(scope="module")
@@ -51,9 +56,9 @@ def test_converted_textures_are_copied_and_referenced(converted: dict[str, tuple
 
 
 def test_every_converted_object_loads_and_articulates(converted: dict[str, tuple[Path, Path]]):
-    reports = validate([out for _, out in converted.values()], ValidateConfig(steps=16))
+    reports = validate([out for _, out in converted.values()], ValidateConfig(steps=16, sapien=SAPIEN))
     for r in reports:
-        for name in ("load_mujoco", "load_pybullet", "dynamics"):
+        for name in LOADS:
             check = r.check(name)
             assert check is not None and check.passed, f"{r.path}: {name}: {check and check.detail}"
     passed = sum(r.passed for r in reports)
@@ -84,9 +89,9 @@ def test_scissors_pieces_have_volume_and_counterparts(scissors_work: tuple[Path,
 
 def test_scissors_with_piece_collision_load_and_pass(scissors_work: tuple[Path, DecomposeSummary], tmp_path: Path):
     folders = [Path(rec["folder"]) for rec in json.loads((scissors_work[0] / "ingest.json").read_text())["objects"]]
-    reports = validate([convert(f, tmp_path / f.name) for f in folders])
+    reports = validate([convert(f, tmp_path / f.name) for f in folders], ValidateConfig(sapien=SAPIEN))
     for r in reports:
-        for name in ("load_mujoco", "load_pybullet", "dynamics"):
+        for name in LOADS:
             assert r.check(name).passed, f"{r.path}: {r.check(name).detail}"
     assert sum(r.passed for r in reports) >= 3, [r.summary() for r in reports]
 
@@ -106,10 +111,10 @@ def test_piece_collision_passes_at_least_as_often_as_hulls(converted: dict[str, 
     # per body pair: the measure under which hull blobs show up as contacts (see the README for both measures)
     config = ValidateConfig(contacts="bodies")
     hull = validate([out for _, out in converted.values()], config)
-    pieces = validate([convert(source, tmp_path / name) for name, (source, _) in converted.items()], config)
+    pieces = validate([convert(source, tmp_path / name) for name, (source, _) in converted.items()],
+                      ValidateConfig(contacts="bodies", sapien=SAPIEN))
     for r in pieces:
-        assert r.check("load_mujoco").passed and r.check("load_pybullet").passed, r.summary()
-        assert r.check("dynamics").passed, r.summary()
+        assert all(r.check(name).passed for name in LOADS), r.summary()
     assert sum(r.passed for r in pieces) >= sum(r.passed for r in hull)
 
 

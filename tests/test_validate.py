@@ -1,6 +1,7 @@
 """Validation on tiny objects whose answer is known: a lid that swings into a post, and one that does not."""
 
 import dataclasses
+import re
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +10,7 @@ import pytest
 from artiaug.asset import SurfaceMesh, Visual
 from artiaug.demo import make_demo_asset
 from artiaug.demo.texture import write_texture
+from artiaug.errors import ValidationError
 from artiaug.io.export import write_asset
 from artiaug.pipeline import convert, validate
 from artiaug.simready import MIN_VOLUME, SimReadyConfig, enclosed_volume, make_sim_ready
@@ -93,3 +95,25 @@ def test_a_nearly_flat_visual_gets_a_back_sheet_and_loads(tmp_path: Path):
     assert abs(enclosed_volume(sheet.vertices, sheet.faces)) >= MIN_VOLUME
     out = write_asset(sim, tmp_path / "capped")
     load_mujoco(out / "mobility.urdf")
+
+
+def test_sapien_loads_every_collision_piece_and_reports_a_missing_one(tmp_path: Path):
+    pytest.importorskip("sapien", reason="SAPIEN is optional: pip install 'artiaug[sapien]'")
+    rng = np.random.default_rng(0)
+    asset = make_demo_asset("Scissors", rng, write_texture(tmp_path / "t.png", rng))
+    out = convert(write_asset(make_sim_ready(asset, SimReadyConfig()), tmp_path / "src"), tmp_path / "out")
+    urdf = (out / "mobility.urdf").read_text()
+    pieces = re.findall(r'<collision>.*?filename="([^"]+)"', urdf, re.S)
+    assert len(pieces) > len(asset.links)  # the handle rings are several convex pieces each
+    check = validate_asset(out, ValidateConfig(sapien=True)).check("load_sapien")
+    assert check.passed and f"{len(pieces)} collision shapes" in check.detail, check.detail
+    (out / pieces[0]).unlink()
+    check = validate_asset(out, ValidateConfig(sapien=True, pybullet=False)).check("load_sapien")
+    assert not check.passed and f"{len(pieces) - 1} collision shapes loaded, {len(pieces)} in the file" in check.detail
+
+
+def test_sapien_check_without_sapien_is_a_clear_error(monkeypatch: pytest.MonkeyPatch):
+    monkeypatch.setattr("artiaug.validate.report.importlib.util.find_spec", lambda name: None)
+    with pytest.raises(ValidationError, match="SAPIEN is not installed"):
+        ValidateConfig(sapien=True)
+    assert not ValidateConfig().sapien  # off by default: nothing to install for MuJoCo and PyBullet alone

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import dataclass, field
 
 
@@ -14,6 +15,7 @@ class ValidateConfig:
         tolerance: new penetration allowed, as a fraction of the object's bounding-box diagonal.
         dynamics_steps: ``mj_step`` calls of the driven dynamics check.
         pybullet: also load the asset in PyBullet (DIRECT mode).
+        sapien: also load the asset in SAPIEN 3 (CPU physics, no renderer; an optional dependency).
         contacts: ``geoms`` measures every pair of collision meshes against its own
             rest state (pieces that were not touching at rest count from zero);
             ``bodies`` only the deepest contact of each body pair, a looser check
@@ -27,6 +29,7 @@ class ValidateConfig:
     tolerance: float = 0.01
     dynamics_steps: int = 300
     pybullet: bool = True
+    sapien: bool = False
     contacts: str = "geoms"
     states: tuple[float, ...] = ()
 
@@ -41,6 +44,11 @@ class ValidateConfig:
 
             raise ValidationError(f"unknown contact measure '{self.contacts}'", element="--contacts",
                                   fix="use geoms or bodies")
+        if self.sapien and importlib.util.find_spec("sapien") is None:
+            from artiaug.errors import ValidationError
+
+            raise ValidationError("SAPIEN is not installed", element="--sapien",
+                                  fix="pip install 'artiaug[sapien]', or validate without --sapien")
 
 
 @dataclass

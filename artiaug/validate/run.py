@@ -1,5 +1,6 @@
 """Running the checks: MuJoCo load, joint sweeps with penetration measured against rest, driven
-dynamics, PyBullet load. Only this module and :mod:`artiaug.validate.pybullet_check` import simulators."""
+dynamics, PyBullet load, optionally SAPIEN load. Only this module, :mod:`artiaug.validate.pybullet_check`
+and :mod:`artiaug.validate.sapien_check` import simulators."""
 
 from __future__ import annotations
 
@@ -304,6 +305,10 @@ def validate_asset(folder: Path, config: ValidateConfig | None = None) -> AssetR
         from artiaug.validate.pybullet_check import load_pybullet
 
         report.checks.append(load_pybullet(urdf))
+    if config.sapien:
+        from artiaug.validate.sapien_check import load_sapien
+
+        report.checks.append(load_sapien(urdf))
     report.passed = all(c.passed for c in report.checks)
     report.seconds = time.perf_counter() - start
     return report
