@@ -5,11 +5,14 @@ every link): the four shared Scissors as shots, 40 samples each. Records the
 time of each stage and in all (goal: under 10 minutes), the per-sample time of
 sampling + composing + exporting (median, goal under 0.3 s) and of validation,
 the share of samples that load in MuJoCo and pass the sweep, why the others
-were rejected, and the peak memory of the process.
+were rejected, and the peak memory of the process; then, where SAPIEN is
+installed, how many of all the samples written (rejected ones included) also
+load in SAPIEN (``validate --sapien``'s check, after the memory is taken).
 """
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import resource
@@ -22,6 +25,7 @@ from harness import machine, parser, peak_rss_mb
 
 from artiaug.generate import augment
 from artiaug.settings import load_settings
+from artiaug.validate.sapien_check import load_sapien
 
 
 def main() -> None:
@@ -37,6 +41,12 @@ def main() -> None:
         total = time.perf_counter() - start
         samples = json.loads((Path(tmp) / "out" / "report.json").read_text())["samples"]
         textured = sum(any((Path(s["path"]) / "images").glob("*")) for s in samples if s["passed"])
+        peak = peak_rss_mb(), peak_rss_mb(resource.RUSAGE_CHILDREN)
+        sapien = None
+        if importlib.util.find_spec("sapien") is not None:
+            checks = [load_sapien(Path(s["path"]) / "mobility.urdf") for s in samples]
+            sapien = {"loaded": sum(c.passed for c in checks), "of": len(checks),
+                      "failures": [c.detail for c in checks if not c.passed]}
     make = [s["seconds_compose"] + s["seconds_export"] for s in samples]
     result = {
         "benchmark": f"augment {args.category}: cold work folder and piece cache, "
@@ -56,8 +66,9 @@ def main() -> None:
         "per_reference": {ref: {"attempted": sum(s["reference"] == ref for s in samples),
                                 "passed": sum(s["reference"] == ref and s["passed"] for s in samples)}
                           for ref in summary.shots},
-        "peak_rss_mb": peak_rss_mb(),
-        "peak_rss_children_mb": peak_rss_mb(resource.RUSAGE_CHILDREN),
+        "peak_rss_mb": peak[0],
+        "peak_rss_children_mb": peak[1],
+        "sapien": sapien if sapien is not None else "not installed",
         "goals": {"total_under_600_s": total < 600,
                   "sample_compose_export_under_0.3_s": float(np.median(make)) < 0.3},
     }
