@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from artiaug.asset import SurfaceMesh, Visual
+from artiaug.asset import Joint, SurfaceMesh, Visual
 from artiaug.demo import make_demo_asset
 from artiaug.demo.texture import write_texture
 from artiaug.errors import ValidationError
@@ -15,6 +15,7 @@ from artiaug.io.export import write_asset
 from artiaug.pipeline import convert, validate
 from artiaug.simready import MIN_VOLUME, SimReadyConfig, enclosed_volume, make_sim_ready
 from artiaug.validate import ValidateConfig, validate_asset
+from artiaug.validate.report import limit_mismatch
 from artiaug.validate.run import load_mujoco
 from tests.conftest import HINGE_URDF, write_hinge
 
@@ -117,3 +118,9 @@ def test_sapien_check_without_sapien_is_a_clear_error(monkeypatch: pytest.Monkey
     with pytest.raises(ValidationError, match="SAPIEN is not installed"):
         ValidateConfig(sapien=True)
     assert not ValidateConfig().sapien  # off by default: nothing to install for MuJoCo and PyBullet alone
+
+
+def test_limit_mismatch_names_the_joint_and_both_ranges():
+    joint = Joint("hinge", "revolute", "body", "lid", np.eye(4), lower=-1.5, upper=0.0)
+    assert limit_mismatch(joint, -1.5 + 1e-7, 0.0, 1e-6) is None
+    assert limit_mismatch(joint, -1.5, 0.25, 1e-6) == "joint 'hinge' limits [-1.5, 0.25], file [-1.5, 0]"

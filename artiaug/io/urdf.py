@@ -183,6 +183,11 @@ def _read_visual(node: etree._Element, link_tf: np.ndarray, path: Path, root: Pa
     return Visual(name=node.get("name"), mesh=mesh.transformed(link_tf @ local), source=source)
 
 
+def read_joints(robot: etree._Element, path: Path) -> list[Joint]:
+    """The joints of a parsed URDF (``robot``, read from ``path``), checked like :func:`read_urdf` checks them."""
+    return [_read_joint(node, path) for node in robot.findall("joint")]
+
+
 def read_urdf(path: Path, root: Path | None = None) -> Asset:
     """Read a URDF into an :class:`Asset` (meshes in the object frame at rest).
 
@@ -205,9 +210,8 @@ def read_urdf(path: Path, root: Path | None = None) -> Asset:
         link_nodes[name] = node
     if not link_nodes:
         raise UrdfError("no <link> elements", path=path, element="<robot>", fix="a URDF needs at least one link")
-    joints = [_read_joint(node, path) for node in robot.findall("joint")]
     skeleton = Asset(name=robot.get("name") or path.parent.name,
-                     links={name: Link(name) for name in link_nodes}, joints=joints, source=path)
+                     links={name: Link(name) for name in link_nodes}, joints=read_joints(robot, path), source=path)
     transforms = skeleton.link_transforms()
     cache: dict[Path, SurfaceMesh] = {}
     for name, node in link_nodes.items():

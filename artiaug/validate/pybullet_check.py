@@ -9,8 +9,8 @@ import sys
 from contextlib import contextmanager
 from pathlib import Path
 
-from artiaug.io.urdf import parse_xml
-from artiaug.validate.report import Check
+from artiaug.io.urdf import parse_xml, read_joints
+from artiaug.validate.report import Check, limit_mismatch
 
 
 @contextmanager
@@ -34,8 +34,7 @@ def load_pybullet(urdf: Path, steps: int = 100) -> Check:
     with _quiet_stdout():
         import pybullet as p
 
-    robot = parse_xml(urdf)
-    expected = {j.get("name"): j for j in robot.findall("joint")}
+    expected = {j.name: j for j in read_joints(parse_xml(urdf), urdf)}
     types = {p.JOINT_REVOLUTE: ("revolute", "continuous"), p.JOINT_PRISMATIC: ("prismatic",),
              p.JOINT_FIXED: ("fixed",)}
     with _quiet_stdout():
@@ -52,17 +51,14 @@ def load_pybullet(urdf: Path, steps: int = 100) -> Check:
         for i in range(count):
             info = p.getJointInfo(body, i, physicsClientId=client)
             name, jtype, lower, upper = info[1].decode(), info[2], info[8], info[9]
-            node = expected.get(name)
-            if node is None:
+            joint = expected.get(name)
+            if joint is None:
                 problems.append(f"unexpected joint '{name}'")
                 continue
-            if node.get("type") not in types.get(jtype, ()):
-                problems.append(f"joint '{name}' loaded as type {jtype}, file says {node.get('type')}")
-            limit = node.find("limit")
-            if node.get("type") in ("revolute", "prismatic") and limit is not None:
-                lo, hi = float(limit.get("lower")), float(limit.get("upper"))
-                if abs(lo - lower) > 1e-6 or abs(hi - upper) > 1e-6:
-                    problems.append(f"joint '{name}' limits [{lower:.4g}, {upper:.4g}], file [{lo:.4g}, {hi:.4g}]")
+            if joint.type not in types.get(jtype, ()):
+                problems.append(f"joint '{name}' loaded as type {jtype}, file says {joint.type}")
+            if joint.limited and (mismatch := limit_mismatch(joint, lower, upper, 1e-6)):
+                problems.append(mismatch)
         for _ in range(steps):
             p.stepSimulation(physicsClientId=client)
         detail = "; ".join(problems) if problems else f"{count} joints, limits match, {steps} steps"

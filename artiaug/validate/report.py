@@ -5,6 +5,8 @@ from __future__ import annotations
 import importlib.util
 from dataclasses import dataclass, field
 
+from artiaug.asset import Joint
+
 
 @dataclass(frozen=True)
 class ValidateConfig:
@@ -49,6 +51,13 @@ class ValidateConfig:
 
             raise ValidationError("SAPIEN is not installed", element="--sapien",
                                   fix="pip install 'artiaug[sapien]', or validate without --sapien")
+
+
+def limit_mismatch(joint: Joint, lower: float, upper: float, tolerance: float) -> str | None:
+    """How the limits a simulator loaded for a limited ``joint`` differ from the file's, or ``None``."""
+    if abs(joint.lower - lower) <= tolerance and abs(joint.upper - upper) <= tolerance:
+        return None
+    return f"joint '{joint.name}' limits [{lower:.4g}, {upper:.4g}], file [{joint.lower:.4g}, {joint.upper:.4g}]"
 
 
 @dataclass

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from artiaug.io.urdf import parse_xml
-from artiaug.validate.report import Check
+from artiaug.io.urdf import parse_xml, read_joints
+from artiaug.validate.report import Check, limit_mismatch
 
 # URDF joint type -> the SAPIEN joint types it may load as (a limited revolute is "revolute_unwrapped")
 _TYPES = {"revolute": ("revolute_unwrapped", "revolute"), "continuous": ("revolute",), "prismatic": ("prismatic",)}
@@ -30,7 +30,7 @@ def load_sapien(urdf: Path, steps: int = 100) -> Check:
 
     sapien.set_log_level("off")  # what it would log (a missing mesh file) comes back in the check's detail
     robot = parse_xml(urdf)
-    expected = {j.get("name"): j for j in robot.findall("joint") if j.get("type") in _TYPES}
+    expected = {j.name: j for j in read_joints(robot, urdf) if j.type in _TYPES}
     collisions = len(robot.findall("link/collision"))
     scene = sapien.Scene([sapien.physx.PhysxCpuSystem()])
     loader = scene.create_urdf_loader()
@@ -52,15 +52,11 @@ def load_sapien(urdf: Path, steps: int = 100) -> Check:
     if set(joints) != set(expected):
         problems.append(f"movable joints {sorted(joints)} loaded, {sorted(expected)} in the file")
     for name in sorted(set(joints) & set(expected)):
-        node, joint = expected[name], joints[name]
-        if joint.type not in _TYPES[node.get("type")]:
-            problems.append(f"joint '{name}' loaded as {joint.type}, file says {node.get('type')}")
-        limit = node.find("limit")
-        if node.get("type") != "continuous" and limit is not None:
-            lower, upper = joint.get_limits()[0]
-            lo, hi = float(limit.get("lower")), float(limit.get("upper"))
-            if abs(lo - lower) > 1e-5 or abs(hi - upper) > 1e-5:
-                problems.append(f"joint '{name}' limits [{lower:.4g}, {upper:.4g}], file [{lo:.4g}, {hi:.4g}]")
+        joint, loaded = expected[name], joints[name]
+        if loaded.type not in _TYPES[joint.type]:
+            problems.append(f"joint '{name}' loaded as {loaded.type}, file says {joint.type}")
+        if joint.limited and (mismatch := limit_mismatch(joint, *loaded.get_limits()[0], 1e-5)):
+            problems.append(mismatch)
     for _ in range(steps):
         scene.step()
     if not np.isfinite(articulation.get_qpos()).all():

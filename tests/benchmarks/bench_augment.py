@@ -42,7 +42,7 @@ def main() -> None:
         samples = json.loads((Path(tmp) / "out" / "report.json").read_text())["samples"]
         textured = sum(any((Path(s["path"]) / "images").glob("*")) for s in samples if s["passed"])
         peak = peak_rss_mb(), peak_rss_mb(resource.RUSAGE_CHILDREN)
-        sapien = None
+        sapien: dict | str = "not installed"
         if importlib.util.find_spec("sapien") is not None:
             checks = [load_sapien(Path(s["path"]) / "mobility.urdf") for s in samples]
             sapien = {"loaded": sum(c.passed for c in checks), "of": len(checks),
@@ -68,7 +68,7 @@ def main() -> None:
                           for ref in summary.shots},
         "peak_rss_mb": peak[0],
         "peak_rss_children_mb": peak[1],
-        "sapien": sapien if sapien is not None else "not installed",
+        "sapien": sapien,
         "goals": {"total_under_600_s": total < 600,
                   "sample_compose_export_under_0.3_s": float(np.median(make)) < 0.3},
     }
