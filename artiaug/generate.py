@@ -247,7 +247,8 @@ def sync(work: Path, members: list[str], config: SyncConfig | None = None, *, we
                               for j, m in enumerate(corr.pieces)}
             for j, m in enumerate(corr.pieces):
                 target = prepared[m].frame.to_unit(corr.counterpart(items[other].samples, j))
-                y[i, m] = fit_coefficients(prepared[m], bases[m], target, points=2048)
+                y[i, m] = fit_coefficients(prepared[m], bases[m], target, config.fit_rounds, config.fit_ridge,
+                                            points=2048)
         joints, limits = member_limits(assets, group, ref, members, mirrors)
         fit_seconds = time.perf_counter() - start
         scales = np.array([p.frame.scale for p in prepared])
@@ -420,10 +421,11 @@ def emit(asset: Asset, pieces: list[Hull], piece_link: list[str], out: Path, nam
     except ArtiaugError as exc:
         report, passed, reason, failed = None, False, str(exc), ["validate"]
     validated = time.perf_counter()
-    final = out / name if passed else out / REJECTED_DIR / name
+    final, other = (out / name, out / REJECTED_DIR / name) if passed else (out / REJECTED_DIR / name, out / name)
     final.parent.mkdir(parents=True, exist_ok=True)
-    if final.exists():
-        shutil.rmtree(final)
+    for old in (final, other):  # a sample redone replaces its earlier outcome, passed or rejected
+        if old.exists():
+            shutil.rmtree(old)
     os.replace(staging, final)
     if not passed:
         write_json(final / "validate.json", report if report is not None else {"error": reason})
@@ -435,7 +437,8 @@ def sample(work: Path, references: dict[str, Path], out: Path, settings: Setting
     """``settings.per_shape`` samples of every reference (object id -> folder), exported and validated.
 
     Samples already under ``out`` (or ``out/rejected``) from an earlier run with the
-    same settings, mode and synchronization are kept and reported again, not redone.
+    same settings, mode and synchronization are kept and reported again, not redone;
+    those of an earlier run with other settings are removed, so the folder never mixes runs.
     """
     out = Path(out)
     fingerprint = _digest(settings.as_dict(), mode, sorted(references), read_json(work / SYNC_FILE).get("fingerprint")
@@ -445,6 +448,11 @@ def sample(work: Path, references: dict[str, Path], out: Path, settings: Setting
         report = read_json(out / REPORT_FILE)
         if report.get("fingerprint") == fingerprint:
             previous = {r["name"]: SampleRecord(**r) for r in report.get("samples", [])}
+        else:
+            for name in (str(r.get("name", "")) for r in report.get("samples", [])):
+                if name and Path(name).name == name:  # a sample folder's own name, nothing above it
+                    for stale in (out / name, out / REJECTED_DIR / name):
+                        shutil.rmtree(stale, ignore_errors=True)
     records: list[SampleRecord] = []
     for ref_id, folder in references.items():
         lay = reference_layout(work, ref_id, folder)

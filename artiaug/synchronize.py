@@ -42,6 +42,12 @@ class SyncConfig:
             to a handful of codes mostly falls between them; 3 reaches beyond the shots,
             which covers held-out shapes better (see the README's evaluation).
         ridge: relative Tikhonov weight of the least-squares solves, against rank loss.
+        fit_ridge, fit_rounds: ridge weight and matching rounds of the per-piece
+            coefficient fits y_m^i that the codes explain (see
+            :func:`~artiaug.deform.fit.fit_coefficients`; training's by default). A
+            lighter ridge with more rounds lets the weak basis directions that take
+            a piece to another shot's proportions through (``pipelines/Laptop.toml``);
+            a fit that would invert the piece still raises it.
     """
 
     code_dim: int | None = None
@@ -51,6 +57,8 @@ class SyncConfig:
     covariance_reg: float = 0.05
     spread: float = 3.0
     ridge: float = 1e-9
+    fit_ridge: float = 1e-3
+    fit_rounds: int = 6
 
 
 @dataclass

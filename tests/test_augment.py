@@ -1,6 +1,8 @@
 """End to end on procedural demo data: every stage, resumption, and the guarantees of the output folder."""
 
 import json
+import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -8,7 +10,9 @@ import pytest
 from typer.testing import CliRunner
 
 from artiaug.cli import app
+from artiaug.generate import REJECTED_DIR, sample
 from artiaug.io.dataset import load_object
+from artiaug.settings import load_settings
 from artiaug.validate import validate_asset
 
 runner = CliRunner()
@@ -94,3 +98,33 @@ def test_a_second_run_resumes_and_other_settings_are_refused(augmented):
     assert json.loads((out / "report.json").read_text())["samples"] == before
     other = runner.invoke(app, [*args, "--per-shape", "3"])
     assert other.exit_code == 2 and "other settings" in " ".join(other.output.split())
+
+
+
+def _sample_folders(target: Path) -> set[str]:
+    rejected = target / REJECTED_DIR
+    return ({p.name for p in target.iterdir() if p.is_dir() and p.name != REJECTED_DIR}
+            | ({p.name for p in rejected.iterdir()} if rejected.is_dir() else set()))
+
+
+def test_sampling_again_leaves_no_earlier_sample(augmented, tmp_path: Path):
+    root, out, work, _ = augmented
+    shots = {r["reference"] for r in json.loads((out / "report.json").read_text())["samples"]}
+    ingested = json.loads((work / "ingest.json").read_text())
+    references = {r["object_id"]: Path(r["folder"]) for r in ingested["objects"] if r["object_id"] in shots}
+    settings = load_settings("Scissors", root / "tiny.toml")
+    target = tmp_path / "samples"
+    first = sample(work, references, target, settings)
+    assert _sample_folders(target) == {r.name for r in first} and len(first) == 2 * len(references)
+    (target / "notes").mkdir()  # not a sample: left alone
+
+    fewer = sample(work, references, target, replace(settings, per_shape=1, seed=1))  # other settings
+    assert _sample_folders(target) == {r.name for r in fewer} | {"notes"}
+
+    redo = fewer[0]  # a sample redone (its folder gone) replaces an earlier outcome in the other place
+    shutil.rmtree(redo.path)
+    planted = target / REJECTED_DIR / redo.name if redo.passed else target / redo.name
+    planted.mkdir(parents=True)
+    again = sample(work, references, target, replace(settings, per_shape=1, seed=1))
+    assert not planted.exists() and Path(again[0].path).is_dir()
+    assert _sample_folders(target) == {r.name for r in fewer} | {"notes"}
