@@ -100,7 +100,6 @@ def test_a_second_run_resumes_and_other_settings_are_refused(augmented):
     assert other.exit_code == 2 and "other settings" in " ".join(other.output.split())
 
 
-
 def _sample_folders(target: Path) -> set[str]:
     rejected = target / REJECTED_DIR
     return ({p.name for p in target.iterdir() if p.is_dir() and p.name != REJECTED_DIR}

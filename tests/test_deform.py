@@ -25,6 +25,7 @@ from artiaug.errors import ArtiaugError
 from artiaug.learning import FINE_TUNE
 from artiaug.settings import load_settings
 from artiaug.simready import Hull, convex_hull
+from artiaug.synchronize import SyncConfig
 
 
 def _cage() -> tuple[np.ndarray, np.ndarray]:
@@ -172,7 +173,7 @@ def test_the_laptop_synchronization_fit_reaches_a_weak_basis_direction():
     weak[0, :, 0] = 0.002 * piece.cage[:, 0]  # a stretch along x, at 1/25 of the other bases' scale
     bases = np.concatenate([rng.normal(0, 0.05, (15, 42, 3)), weak])
     target = piece.points * [1.1, 1, 1]
-    default, laptop = load_settings("Scissors").sync, load_settings("Laptop").sync
+    default, laptop = SyncConfig(), load_settings("Laptop").sync
 
     def stretch(z: np.ndarray) -> float:
         return float(np.ptp(deform(piece, bases, z)[:, 0]) / np.ptp(piece.points[:, 0]) - 1)
