@@ -120,16 +120,24 @@ def _work(work: Path | None, category: str | None) -> Path:
 def decompose(
     work: WorkOption = None,
     category: CategoryOption = None,
-    threshold: Annotated[float, typer.Option(help="CoACD concavity threshold; lower is finer.")] = 0.05,
-    max_pieces: Annotated[int, typer.Option(min=1, help="Most convex pieces per link.")] = 16,
+    settings: SettingsOption = None,
+    threshold: Annotated[float | None, typer.Option(help="CoACD concavity threshold; lower is finer "
+                                                         "(default: settings, 0.05).")] = None,
+    max_pieces: Annotated[int | None, typer.Option(min=1, help="Most convex pieces per link "
+                                                              "(default: settings, 16).")] = None,
     jobs: Annotated[int | None, typer.Option(min=1, help="Worker processes (default: one per CPU).")] = None,
-    seed: Annotated[int, typer.Option(help="Random seed (CoACD and surface samples).")] = 0,
+    seed: Annotated[int | None, typer.Option(help="Random seed, CoACD and surface samples (default: settings, "
+                                                  "0).")] = None,
 ) -> None:
     """Split every link into convex pieces and carry each object's pieces onto the others of its group."""
-    from artiaug.decompose.convex import DecomposeConfig
+    from dataclasses import replace
+
+    from artiaug.settings import load_settings
 
     work = _work(work, category)
-    config = DecomposeConfig(threshold=threshold, max_pieces=max_pieces, seed=seed)
+    config = load_settings(pipeline.read_ingest(work)["category"], settings).decompose
+    given = {"threshold": threshold, "max_pieces": max_pieces, "seed": seed}
+    config = replace(config, **{k: v for k, v in given.items() if v is not None})
     links = sum(len(rec["links"]) for rec in pipeline.read_ingest(work)["objects"])
     with _progress("decompose", links) as step:
         summary = pipeline.decompose(work, config, jobs=jobs, progress=step)
@@ -149,8 +157,10 @@ def decompose(
                       f"{'empty' if t.empty else 'tiny'} counterparts (topped up to {config.min_points} points)",
                       highlight=False)
     agreement = summary.agreement()
+    misses = ", ".join(f"{mine} as {theirs} {n}" for (mine, theirs), n in summary.disagreements().most_common(3))
     console.print(f"{len(summary.transfers)} transfers, {len(flagged)} with flagged pieces; part names agree "
-                  f"for {'-' if agreement is None else f'{agreement:.1%}'} of pieces; "
+                  f"for {'-' if agreement is None else f'{agreement:.1%}'} of pieces"
+                  f"{f' (most often missed: {misses})' if misses else ''}; "
                   f"pieces {summary.seconds_pieces:.1f} s, transfer {summary.seconds_transfer:.1f} s")
     console.print(f"wrote {work / pipeline.DECOMPOSE_FILE}")
 

@@ -12,6 +12,7 @@ import os
 import tempfile
 import time
 import zlib
+from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -272,7 +273,9 @@ class TransferRecord:
 
     ``flagged`` are the pieces whose counterpart was empty or tiny before the top-up;
     ``labels_agree``/``labels_compared`` count pieces whose majority part name
-    matches their counterpart's.
+    matches their counterpart's, and ``disagree`` lists the compared pieces whose
+    names differ: (position in the pair's list of pieces, like ``flagged``; the
+    piece's part name; its counterpart's).
     """
 
     reference: str
@@ -282,6 +285,7 @@ class TransferRecord:
     empty: list[int]
     labels_agree: int
     labels_compared: int
+    disagree: list[tuple[int, str, str]]
 
 
 @dataclass
@@ -299,6 +303,10 @@ class DecomposeSummary:
         """Share of compared pieces whose majority part name matches their counterpart's."""
         compared = sum(t.labels_compared for t in self.transfers)
         return sum(t.labels_agree for t in self.transfers) / compared if compared else None
+
+    def disagreements(self) -> Counter[tuple[str, str]]:
+        """How often each (piece's part name, counterpart's part name) disagreement occurs."""
+        return Counter((mine, theirs) for t in self.transfers for _, mine, theirs in t.disagree)
 
 
 def _object_pieces(asset: Asset, found: list[LinkPieces], config: DecomposeConfig) -> ObjectPieces:
@@ -343,7 +351,7 @@ def _transfers(group: Group, assets: dict[str, Asset], items: dict[str, ObjectPi
             if other == ref:
                 continue
             o = items[other]
-            piece_ids, indices, primary, transforms, agree, compared = [], [], [], [], 0, 0
+            piece_ids, indices, primary, transforms, disagree, compared = [], [], [], [], [], 0
             for ref_links, other_links in zip(links[ref], links[other], strict=True):
                 ids = np.flatnonzero(np.isin(r.piece_link, [r.links.index(n) for n in ref_links if n in r.links]))
                 own = np.flatnonzero(np.isin(r.sample_link, [r.links.index(n) for n in ref_links if n in r.links]))
@@ -367,7 +375,8 @@ def _transfers(group: Group, assets: dict[str, Asset], items: dict[str, ObjectPi
                     counterpart = majority(o.sample_labels[theirs], there.indices[m])
                     if mine and counterpart:
                         compared += 1
-                        agree += mine == counterpart
+                        if mine != counterpart:
+                            disagree.append((len(piece_ids) + m, mine, counterpart))
                 piece_ids.extend(ids.tolist())
                 indices.extend(theirs[i] for i in there.indices)
                 primary.extend(there.primary.tolist())
@@ -378,8 +387,8 @@ def _transfers(group: Group, assets: dict[str, Asset], items: dict[str, ObjectPi
                 np.array(transforms, dtype=np.float64).reshape(-1, 4, 4)))
             records.append(TransferRecord(
                 ref, other, len(piece_ids), flagged=[int(m) for m in np.flatnonzero(primary_arr < config.min_points)],
-                empty=[int(m) for m in np.flatnonzero(primary_arr == 0)], labels_agree=int(agree),
-                labels_compared=int(compared)))
+                empty=[int(m) for m in np.flatnonzero(primary_arr == 0)],
+                labels_agree=compared - len(disagree), labels_compared=compared, disagree=disagree))
     return records
 
 
@@ -415,7 +424,11 @@ def _up_to_date(work: Path, fingerprint: str, found: list[LinkPieces]) -> list[T
         return None
     if previous.get("fingerprint") != fingerprint:
         return None
-    transfers = [TransferRecord(**t) for t in previous["transfers"]]
+    try:
+        transfers = [TransferRecord(**{**t, "disagree": [tuple(d) for d in t["disagree"]]})
+                     for t in previous["transfers"]]
+    except (KeyError, TypeError):  # written by a version that recorded other fields
+        return None
     files = [work / PIECES_DIR / f"{o}.npz" for o in {lp.object_id for lp in found}]
     files += [work / CORRESPONDENCE_DIR / t.reference / f"{t.other}.npz" for t in transfers]
     return transfers if all(f.is_file() for f in files) else None

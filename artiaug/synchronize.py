@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from artiaug.deform import FIT_RIDGE, FIT_ROUNDS
 from artiaug.errors import ArtiaugError
 
 
@@ -57,8 +58,8 @@ class SyncConfig:
     covariance_reg: float = 0.05
     spread: float = 3.0
     ridge: float = 1e-9
-    fit_ridge: float = 1e-3
-    fit_rounds: int = 6
+    fit_ridge: float = FIT_RIDGE
+    fit_rounds: int = FIT_ROUNDS
 
 
 @dataclass

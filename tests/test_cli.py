@@ -42,6 +42,23 @@ def test_demo_ingest_convert_validate(tmp_path: Path):
     assert {c["name"] for c in data["assets"][0]["checks"]} >= {"load_mujoco", "sweep", "dynamics"}
 
 
+def test_decompose_takes_the_settings_file_and_flags_over_it(tmp_path: Path):
+    demo, work = str(tmp_path / "demo"), str(tmp_path / "work")
+    assert runner.invoke(app, ["demo-data", demo, "--category", "Scissors", "--count", "2"]).exit_code == 0
+    assert runner.invoke(app, ["ingest", demo, "--category", "Scissors", "--work", work]).exit_code == 0
+    settings = tmp_path / "coarse.toml"
+    settings.write_text("[decompose]\nmax_pieces = 1\nthreshold = 0.2\n")
+    result = runner.invoke(app, ["decompose", "--work", work, "--settings", str(settings), "--jobs", "1"])
+    assert result.exit_code == 0, result.output
+    record = json.loads((tmp_path / "work" / "decompose.json").read_text())
+    assert record["config"]["max_pieces"] == 1 and record["config"]["threshold"] == 0.2
+    assert all(link["pieces"] == 1 for link in record["links"])
+    result = runner.invoke(app, ["decompose", "--work", work, "--settings", str(settings), "--threshold", "0.1"])
+    assert result.exit_code == 0, result.output
+    record = json.loads((tmp_path / "work" / "decompose.json").read_text())
+    assert record["config"]["max_pieces"] == 1 and record["config"]["threshold"] == 0.1
+
+
 def test_decompose_without_ingest_names_the_stage(tmp_path: Path):
     result = runner.invoke(app, ["decompose", "--work", str(tmp_path / "nothing")])
     assert result.exit_code == 2 and "artiaug ingest" in " ".join(result.output.split())

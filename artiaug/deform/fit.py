@@ -16,6 +16,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from artiaug.decompose.convex import sample_surface
+from artiaug.deform import FIT_RIDGE, FIT_ROUNDS
 from artiaug.deform.cage import fit_cage
 from artiaug.deform.mvc import mean_value_coordinates
 from artiaug.deform.network import Frame, normalise
@@ -69,7 +70,8 @@ def chamfer(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def solve_coefficients(points: np.ndarray, weights: np.ndarray, bases: np.ndarray, target: np.ndarray,
-                       rounds: int = 6, regularisation: float = 1e-3, start: np.ndarray | None = None) -> np.ndarray:
+                       rounds: int = FIT_ROUNDS, regularisation: float = FIT_RIDGE,
+                       start: np.ndarray | None = None) -> np.ndarray:
     """(K,) coefficients that deform ``points`` (N, 3) onto ``target`` (M, 3), both normalised.
 
     Each round matches every deformed point to its nearest target point and
@@ -94,8 +96,8 @@ def solve_coefficients(points: np.ndarray, weights: np.ndarray, bases: np.ndarra
     return z
 
 
-def fit_coefficients(piece: PreparedPiece, bases: np.ndarray, target: np.ndarray, rounds: int = 6,
-                     regularisation: float = 1e-3, points: int | None = None, tries: int = 6,
+def fit_coefficients(piece: PreparedPiece, bases: np.ndarray, target: np.ndarray, rounds: int = FIT_ROUNDS,
+                     regularisation: float = FIT_RIDGE, points: int | None = None, tries: int = 6,
                      start: np.ndarray | None = None) -> np.ndarray:
     """(K,) coefficients deforming ``piece`` onto normalised ``target`` without inverting its triangles.
 

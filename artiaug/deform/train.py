@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from artiaug.deform import FIT_RIDGE, FIT_ROUNDS
 from artiaug.deform.fit import PreparedPiece, chamfer, deform, fit_coefficients, prepare_piece
 from artiaug.deform.network import BasisNetwork
 from artiaug.simready import Hull
@@ -52,8 +53,8 @@ class TrainConfig:
     orthogonality: float = 1e-4
     sparsity: float = 1e-4
     loss_points: int = 1024
-    solver_rounds: int = 6
-    regularisation: float = 1e-3
+    solver_rounds: int = FIT_ROUNDS
+    regularisation: float = FIT_RIDGE
     seed: int = 0
     freeze_encoder: bool = False
 

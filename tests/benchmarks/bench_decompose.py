@@ -14,7 +14,10 @@ Writes one JSON file with:
   pieces (refined where they collide), fine pieces everywhere and CoACD's pieces
   without refitting (neither refined), and hulls;
 - correspondence: Laptop, Bucket and Scissors, every ordered pair, counterpart
-  sizes and the part-name agreement rate.
+  sizes and the part-name agreement rate;
+- Laptop against the CoACD threshold: pieces, Laptop-link fidelity and
+  part-name agreement, for whole links decomposed into one piece and for the
+  pieces of links cut into several.
 
 The timing runs in an empty temporary cache; everything else uses the user's
 piece cache (``$ARTIAUG_CACHE`` or ``~/.cache/artiaug``), so that only the first
@@ -30,11 +33,12 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 from harness import machine, parser, peak_rss_mb
 
 from artiaug.decompose.convex import DecomposeConfig, fidelity, link_mesh
 from artiaug.io.dataset import find_objects, load_object
-from artiaug.io.pieces import read_correspondence
+from artiaug.io.pieces import read_correspondence, read_object_pieces
 from artiaug.pipeline import FINE_PIECES, convert, decompose, ingest, link_pieces
 from artiaug.validate import ValidateConfig, validate_asset
 
@@ -145,12 +149,53 @@ def _correspondence(data: Path, work: Path) -> dict:
             "objects": len({lp.object_id for lp in summary.links}), "ordered_pairs": len(summary.transfers),
             "pieces_compared": sum(t.labels_compared for t in summary.transfers),
             "label_agreement": round(summary.agreement() or 0.0, 4),
+            "disagreements": {f"{mine} as {theirs}": n for (mine, theirs), n in summary.disagreements().most_common()},
             "smallest_counterpart_points": int(smallest),
             "pieces_with_empty_primary": sum(len(t.empty) for t in summary.transfers),
             "pieces_flagged": sum(len(t.flagged) for t in summary.transfers),
             "pieces_transferred": sum(t.pieces for t in summary.transfers),
             "transfer_s": round(summary.seconds_transfer, 2)}
     return out
+
+
+LAPTOP_THRESHOLDS = (0.05, 0.07, 0.085, 0.1)
+
+
+def _laptop_thresholds(data: Path, work: Path) -> list[dict]:
+    """Laptop's decomposition and part-name agreement at each of ``LAPTOP_THRESHOLDS``.
+
+    Every piece of every laptop is compared (all their visuals are named), so the
+    agreement is split by the number of pieces in the reference piece's link.
+    """
+    rows = []
+    for threshold in LAPTOP_THRESHOLDS:
+        folder = work / f"laptop-{threshold}"
+        ingest(data, "Laptop", folder)
+        summary = decompose(folder, DecomposeConfig(threshold=threshold))
+        items = {lp.object_id: read_object_pieces(folder, lp.object_id) for lp in summary.links}
+        tally = {"single": [0, 0], "several": [0, 0]}  # [compared, agree]
+        for t in summary.transfers:
+            if t.labels_compared != t.pieces:
+                raise RuntimeError(f"{t.reference} -> {t.other}: a Laptop piece was not compared")
+            ref = items[t.reference]
+            per_link = np.bincount(ref.piece_link, minlength=len(ref.links))
+            pieces = read_correspondence(folder, t.reference, t.other).pieces
+            missed = {j for j, _, _ in t.disagree}
+            for j, piece in enumerate(pieces):
+                kind = tally["single" if per_link[ref.piece_link[piece]] == 1 else "several"]
+                kind[0] += 1
+                kind[1] += j not in missed
+        fits = [fidelity(lp.mesh, lp.pieces) for lp in summary.links]
+        rows.append({
+            "threshold": threshold, "links": len(summary.links), "pieces": sum(len(lp.pieces) for lp in summary.links),
+            "single_piece_links": sum(len(lp.pieces) == 1 for lp in summary.links),
+            "fidelity_mean_median": round(statistics.median(f.mean for f in fits), 5),
+            "fidelity_p95_median": round(statistics.median(f.p95 for f in fits), 5),
+            "pieces_compared": sum(t.labels_compared for t in summary.transfers),
+            "label_agreement": round(summary.agreement() or 0.0, 4),
+            **{f"{k}_compared": c for k, (c, _) in tally.items()},
+            **{f"{k}_agreement": round(a / c, 4) if c else None for k, (c, a) in tally.items()}})
+    return rows
 
 
 def main() -> None:
@@ -170,6 +215,7 @@ def main() -> None:
         result["validity"] = validity
         result["scissors_sweep"] = _scissors(scissors, Path(tmp) / "scissors")
         result["correspondence"] = _correspondence(args.data, Path(tmp) / "work")
+        result["laptop_thresholds"] = _laptop_thresholds(args.data, Path(tmp) / "thresholds")
         result["peak_rss_mb"] = peak_rss_mb()
         result["fidelity_per_link"] = rows
         result["validity_per_object"] = validity_rows
