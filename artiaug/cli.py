@@ -135,10 +135,11 @@ def decompose(
     from artiaug.settings import load_settings
 
     work = _work(work, category)
-    config = load_settings(pipeline.read_ingest(work)["category"], settings).decompose
+    ingested = pipeline.read_ingest(work)
+    config = load_settings(ingested["category"], settings).decompose
     given = {"threshold": threshold, "max_pieces": max_pieces, "seed": seed}
     config = replace(config, **{k: v for k, v in given.items() if v is not None})
-    links = sum(len(rec["links"]) for rec in pipeline.read_ingest(work)["objects"])
+    links = sum(len(rec["links"]) for rec in ingested["objects"])
     with _progress("decompose", links) as step:
         summary = pipeline.decompose(work, config, jobs=jobs, progress=step)
     table = Table(title=f"{summary.category}: {sum(len(lp.pieces) for lp in summary.links)} pieces in "

@@ -104,7 +104,7 @@ def test_scissors_disagreements_name_the_pieces_whose_part_names_differ(
             on = own_piece(ref.samples[own], [ref.pieces[i] for i in of_link])
             mine = majority(ref.sample_labels[own], np.flatnonzero(on == np.flatnonzero(of_link == piece)[0]))
             theirs = majority(other.sample_labels, pair.indices[j])
-            if mine != theirs:
+            if mine and theirs and mine != theirs:
                 expected.append((j, mine, theirs))
         assert t.disagree == expected, f"{t.reference} -> {t.other}"
     assert sum(summary.disagreements().values()) == sum(t.labels_compared - t.labels_agree for t in summary.transfers)
