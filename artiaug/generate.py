@@ -401,6 +401,13 @@ def _pieces_by_link(asset: Asset, pieces: list[Hull], piece_link: list[str]) -> 
     return pieces_in_link_frames(asset, grouped)
 
 
+def _remove_sample(out: Path, name: str) -> None:
+    """Remove sample ``name`` from ``out``, whether it passed (``out/name``) or was rejected (``out/rejected/name``)."""
+    for place in (out / name, out / REJECTED_DIR / name):
+        if place.exists():
+            shutil.rmtree(place)
+
+
 def emit(asset: Asset, pieces: list[Hull], piece_link: list[str], out: Path, name: str, settings: Settings,
          provenance: dict) -> tuple[bool, str, list[str], float, float, Path]:
     """Export one generated object, validate it, and move it to ``out/name`` or ``out/rejected/name``.
@@ -421,11 +428,9 @@ def emit(asset: Asset, pieces: list[Hull], piece_link: list[str], out: Path, nam
     except ArtiaugError as exc:
         report, passed, reason, failed = None, False, str(exc), ["validate"]
     validated = time.perf_counter()
-    final, other = (out / name, out / REJECTED_DIR / name) if passed else (out / REJECTED_DIR / name, out / name)
+    final = out / name if passed else out / REJECTED_DIR / name
+    _remove_sample(out, name)  # a sample redone replaces its earlier outcome, passed or rejected
     final.parent.mkdir(parents=True, exist_ok=True)
-    for old in (final, other):  # a sample redone replaces its earlier outcome, passed or rejected
-        if old.exists():
-            shutil.rmtree(old)
     os.replace(staging, final)
     if not passed:
         write_json(final / "validate.json", report if report is not None else {"error": reason})
@@ -451,8 +456,7 @@ def sample(work: Path, references: dict[str, Path], out: Path, settings: Setting
         else:
             for name in (str(r.get("name", "")) for r in report.get("samples", [])):
                 if name and Path(name).name == name:  # a sample folder's own name, nothing above it
-                    for stale in (out / name, out / REJECTED_DIR / name):
-                        shutil.rmtree(stale, ignore_errors=True)
+                    _remove_sample(out, name)
     records: list[SampleRecord] = []
     for ref_id, folder in references.items():
         lay = reference_layout(work, ref_id, folder)
