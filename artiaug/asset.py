@@ -202,6 +202,12 @@ class Asset:
                 out[j.child] = out[name] @ j.origin @ j.motion(q.get(j.name, 0.0))
         return out
 
+    def with_limits(self, limits: dict[str, tuple[float, float]]) -> Asset:
+        """A copy whose joints named in ``limits`` (name -> (lower, upper), radians or metres) take those limits."""
+        joints = [replace(j, lower=limits[j.name][0], upper=limits[j.name][1]) if j.name in limits else j
+                  for j in self.joints]
+        return replace(self, joints=joints)
+
     def movable_joints(self) -> list[Joint]:
         return [j for j in self.joints if j.movable]
 

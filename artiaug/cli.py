@@ -179,6 +179,9 @@ def convert(
     max_pieces: Annotated[int, typer.Option(min=1, help="Most convex pieces per link.")] = 16,
     refine: Annotated[bool, typer.Option(help="Sweep first, and decompose the links whose pieces collide again "
                                               "finer (threshold 0.02, up to 64 pieces).")] = True,
+    trim_limits: Annotated[bool, typer.Option(help="Trim the limits of joints whose parts still pass through each "
+                                                   "other to where contact begins (recorded in meta.json).")]
+    = False,
 ) -> None:
     """Write one object back, shape unchanged, as a sim-ready URDF + OBJ folder."""
     from artiaug.decompose.convex import DecomposeConfig
@@ -187,7 +190,7 @@ def convert(
     out = pipeline.convert(object_dir, out_dir, config=SimReadyConfig(density=density), force=force,
                            collision=collision,
                            decompose_config=DecomposeConfig(threshold=threshold, max_pieces=max_pieces),
-                           refine=pipeline.FINE_PIECES if refine else None)
+                           refine=pipeline.FINE_PIECES if refine else None, trim=trim_limits)
     console.print(f"wrote {out}")
 
 
@@ -372,15 +375,23 @@ def sync(
 
 
 def _sample_table(title: str, records: list) -> None:
+    """Per reference: attempts, first-try passes, passes after correction (and trimming), rejections by check."""
     table = Table(title=title)
-    for col in ("reference", "attempted", "passed", "rejected", "redrawn", "compose+export s", "validate s"):
+    for col in ("reference", "attempts", "first try", "corrected", "trimmed", "accepted", "rejected by",
+                "correct s (median)", "APD x10^2 (mean)"):
         table.add_column(col)
     for ref in dict.fromkeys(r.reference for r in records):
         mine = [r for r in records if r.reference == ref]
-        table.add_row(ref, str(len(mine)), str(sum(r.passed for r in mine)), str(sum(not r.passed for r in mine)),
-                      str(sum(r.redraws > 0 for r in mine)),
-                      f"{np.median([r.seconds_compose + r.seconds_export for r in mine]):.2f}",
-                      f"{np.median([r.seconds_validate for r in mine]):.2f}")
+        fixed = [r for r in mine if r.passed and not r.first_try]
+        reasons: dict[str, int] = {}
+        for r in mine:
+            for name in [] if r.passed else r.failed:
+                reasons[name] = reasons.get(name, 0) + 1
+        table.add_row(ref, str(len(mine)), str(sum(r.first_try for r in mine)),
+                      str(sum(not r.trimmed for r in fixed)), str(sum(bool(r.trimmed) for r in fixed)),
+                      str(sum(r.passed for r in mine)), ", ".join(f"{k} {v}" for k, v in reasons.items()) or "-",
+                      f"{np.median([r.seconds_correct for r in mine]):.2f}",
+                      f"{100 * np.nanmean([r.apd for r in mine]):.3f}")
     console.print(table)
 
 
@@ -411,7 +422,7 @@ def sample(
     with _progress("sample", len(members) * resolved.per_shape) as step:
         records = run(work, {m: folders[m] for m in members}, out, resolved, mode, progress=step)
     write_json(out / REPORT_FILE, {"settings": resolved, **read_json(out / REPORT_FILE)})
-    _sample_table(f"{sum(r.passed for r in records)}/{len(records)} samples pass", records)
+    _sample_table(f"{sum(r.passed for r in records)} samples accepted of {len(records)} attempts", records)
     console.print(f"wrote {out / REPORT_FILE}")
 
 

@@ -30,7 +30,7 @@ from artiaug.asset import Asset, Link, SurfaceMesh, Visual
 from artiaug.decompose.convex import plane_equations, signed_distance_bound
 from artiaug.deform.mvc import mean_value_coordinates
 from artiaug.ingest import Part, parts
-from artiaug.simready import Hull, convex_hull
+from artiaug.simready import Hull, convex_hull, thickened
 
 
 @dataclass
@@ -130,14 +130,17 @@ def attach(lay: Layout, displacements: list[np.ndarray]) -> list[np.ndarray]:
 
 
 def compose(lay: Layout, displacements: list[np.ndarray], min_thickness: float = 2e-3,
-            name: str | None = None, limits: dict[str, tuple[float, float]] | None = None
-            ) -> tuple[Asset, list[Hull]]:
+            name: str | None = None, limits: dict[str, tuple[float, float]] | None = None,
+            visuals: bool = True) -> tuple[Asset, list[Hull]]:
     """The object and its convex pieces deformed by per-part ``displacements`` (see :func:`attach`).
 
     Returns the new asset (meshes in its object frame at rest, joints moved with
-    the geometry, revolute limits from ``limits`` where given) and its pieces
-    (object frame, convex hulls of the moved piece vertices, thickened to
-    ``min_thickness`` metres).
+    the geometry, limits from ``limits`` where given, else prismatic travel scaled
+    with the child part's extent) and its pieces (object frame, convex hulls of the
+    moved piece vertices, thickened to ``min_thickness`` metres). With ``visuals``
+    False the links keep the reference's visual meshes unmoved and each piece is its
+    thickened vertices with no faces (for collision work in MuJoCo, which reads only
+    the pieces, as convex hulls of their vertices, and the joints).
     """
     moved = attach(lay, displacements)
     asset = lay.asset
@@ -148,15 +151,18 @@ def compose(lay: Layout, displacements: list[np.ndarray], min_thickness: float =
         new = pp.points + disp
         for link_name in pp.part.links:
             link = asset.links[link_name]
-            visuals = []
-            for k, visual in enumerate(link.visuals):
-                vertices = new[pp.visual_rows[(link_name, k)]]
-                mesh = replace(visual.mesh.with_vertices(vertices), normals=_normals(visual.mesh, vertices))
-                visuals.append(Visual(visual.name, mesh, visual.source))
-            links[link_name] = Link(link.name, visuals, link.label, link.motion)
+            if visuals:
+                meshes = []
+                for k, visual in enumerate(link.visuals):
+                    vertices = new[pp.visual_rows[(link_name, k)]]
+                    mesh = replace(visual.mesh.with_vertices(vertices), normals=_normals(visual.mesh, vertices))
+                    meshes.append(Visual(visual.name, mesh, visual.source))
+                link = Link(link.name, meshes, link.label, link.motion)
+            links[link_name] = link
             origin[link_name] = new[pp.origin_rows[link_name]]
         for m, rows in pp.piece_rows.items():
-            pieces[m] = convex_hull(new[rows], min_thickness)
+            pieces[m] = (convex_hull(new[rows], min_thickness) if visuals
+                         else Hull(thickened(new[rows], min_thickness), np.zeros((0, 3), dtype=np.int64)))
     frames = {}
     for link_name, pose in lay.frames.items():
         frames[link_name] = pose.copy()
@@ -165,11 +171,11 @@ def compose(lay: Layout, displacements: list[np.ndarray], min_thickness: float =
     joints = []
     for joint in asset.joints:
         change = {"origin": np.linalg.inv(frames[joint.parent]) @ frames[joint.child]}
-        if joint.type == "prismatic":
+        if limits and joint.name in limits:
+            change.update(lower=limits[joint.name][0], upper=limits[joint.name][1])
+        elif joint.type == "prismatic":
             ratio = _extent_ratio(lay, moved, joint.child, lay.frames[joint.child][:3, :3] @ joint.axis)
             change.update(lower=joint.lower * ratio, upper=joint.upper * ratio)
-        elif joint.type == "revolute" and limits and joint.name in limits:
-            change.update(lower=limits[joint.name][0], upper=limits[joint.name][1])
         joints.append(replace(joint, **change))
     ordered = {n: links[n] for n in asset.links}
     out = Asset(name or asset.name, ordered, joints, asset.object_id, asset.category, asset.source, dict(asset.meta))

@@ -30,6 +30,7 @@ import numpy as np
 
 from artiaug.asset import Asset
 from artiaug.compose import Layout, PieceField, compose, layout, piece_field, scaling_displacements
+from artiaug.correct import Corrector
 from artiaug.deform.fit import count_inverted, fit_coefficients, prepare_piece, triangle_quality
 from artiaug.errors import ArtiaugError
 from artiaug.ingest import parts
@@ -40,6 +41,10 @@ from artiaug.io.workfolder import read_json, write_json
 from artiaug.settings import Settings
 from artiaug.simready import Hull, SimReadyConfig, make_sim_ready
 from artiaug.synchronize import CodeModel, SyncConfig, fit_code_model, synchronize
+from artiaug.validate import AssetReport, ValidateConfig, validate_asset
+from artiaug.validate.memory import piece_model
+from artiaug.validate.run import StartDepths, load_mujoco, start_depths
+from artiaug.validate.trim import trim_limits, trim_record
 
 log = logging.getLogger(__name__)
 
@@ -49,6 +54,7 @@ REPORT_FILE = "report.json"
 SETTINGS_FILE = "settings.json"
 REJECTED_DIR = "rejected"
 SHEET_DIR = "contact_sheets"
+REFERENCE_DIR = "references"
 MODES = ("synchronized", "independent", "scaling")
 
 Progress = Callable[[str], None]
@@ -97,7 +103,13 @@ class Reference:
 
     def joint_limits(self, code: np.ndarray) -> dict[str, tuple[float, float]]:
         """Revolute limits for a (D,) code: the centre and width of each range kept within
-        the members' centres and widths, so no range collapses or outgrows them."""
+        the members' centres and widths, so no range collapses or outgrows them.
+
+        A joint whose members' ranges do not describe the same motion (some member's range
+        overlaps the reference's by less than :data:`LIMITS_AGREE`, intersection over union:
+        the objects store the part at different rest angles, as bucket handles are) keeps the
+        reference's own range, since a blend of such numbers is no range of this shape.
+        """
         if not self.joints:
             return {}
         raw = np.einsum("d,djk->jk", code, self.limit_map)
@@ -105,8 +117,14 @@ class Reference:
         centres, widths = self.limits.mean(axis=2), self.limits[:, :, 1] - self.limits[:, :, 0]
         centre = np.clip(centre, centres.min(axis=0), centres.max(axis=0))
         width = np.clip(width, widths.min(axis=0), widths.max(axis=0))
-        return {name: (float(c - w / 2), float(c + w / 2)) for name, c, w in zip(self.joints, centre, width,
-                                                                                  strict=True)}
+        own = self.limits[self.members.index(self.object_id)]
+        out = {}
+        for k, name in enumerate(self.joints):
+            if limits_agreement(self.limits[:, k], own[k]) < LIMITS_AGREE:
+                out[name] = (float(own[k, 0]), float(own[k, 1]))
+            else:
+                out[name] = (float(centre[k] - width[k] / 2), float(centre[k] + width[k] / 2))
+        return out
 
     def metric_bases(self) -> np.ndarray:
         """(M, 126, K) bases in metres per unit coefficient (see :func:`metric_bases`)."""
@@ -118,6 +136,17 @@ class Reference:
 
     def cages_metres(self) -> np.ndarray:
         return self.cages * self.scales[:, None, None] + self.centres[:, None, :]
+
+
+LIMITS_AGREE = 0.5
+"""Least intersection over union of a member's range with the reference's for the members' limits to be blended."""
+
+
+def limits_agreement(ranges: np.ndarray, own: np.ndarray) -> float:
+    """The least intersection over union of (n, 2) ``ranges`` with the (2,) range ``own``."""
+    inter = np.clip(np.minimum(ranges[:, 1], own[1]) - np.maximum(ranges[:, 0], own[0]), 0.0, None)
+    union = np.maximum(ranges[:, 1], own[1]) - np.minimum(ranges[:, 0], own[0])
+    return float((inter / np.maximum(union, 1e-12)).min())
 
 
 def metric_bases(bases: np.ndarray, scales: np.ndarray) -> np.ndarray:
@@ -269,32 +298,51 @@ def sync(work: Path, members: list[str], config: SyncConfig | None = None, *, we
 
 @dataclass
 class SampleRecord:
-    """One sample: where it went, whether it passed validation, why not (``reason``, and the
-    ``failed`` checks), and its times (seconds).
+    """One attempt at a sample: where it went, whether it passed validation, why not (``reason``, and
+    the ``failed`` checks), how it got there, and its times (seconds).
 
-    ``redraws`` counts codes drawn again because they inverted a piece; ``shrink`` is
-    the factor (1: none) the last draw's deformation was scaled by when every redraw did.
+    Attributes:
+        attempt: the attempt's index for its reference (its randomness comes from it alone).
+        first_try: the drawn sample passed as drawn, before any correction.
+        corrected: correction ran; ``correction`` its record (iterations, excess before and after as a
+            share of the diagonal, Chamfer distance between the sample before and after, as a share
+            of the diagonal, seconds).
+        trimmed: joint -> share of its range kept, for joints trimmed to where contact begins.
+        apd: the accepted (or last) version's average penetration depth over the sweep, as a share
+            of the diagonal (see :attr:`artiaug.validate.AssetReport.apd`).
+        redraws: codes drawn again because they inverted a piece; ``shrink`` the factor (1: none)
+            the last draw's deformation was scaled by when every redraw did.
     """
 
     name: str
     reference: str
     mode: str
+    attempt: int
     passed: bool
+    first_try: bool
     reason: str
     failed: list[str]
+    first_failed: list[str]
     redraws: int
     shrink: float
+    corrected: bool
+    correction: dict
+    trimmed: dict[str, float]
+    apd: float
     seconds_compose: float
     seconds_export: float
     seconds_validate: float
+    seconds_correct: float
     path: str
 
 
 @dataclass
 class Draw:
-    """One sample before composition: per-part (N_p, 3) displacements, metres, and revolute
-    joint limits (name -> (lower, upper), radians) replacing the reference's."""
+    """One sample before composition: its parameters θ (P,) (see :meth:`Generator.displace`),
+    per-part (N_p, 3) displacements, metres, and revolute joint limits (name -> (lower, upper),
+    radians) replacing the reference's."""
 
+    params: np.ndarray
     displacements: list[np.ndarray]
     limits: dict[str, tuple[float, float]]
 
@@ -335,24 +383,53 @@ class Generator:
                 gen.piece_models.append((single.maps[0], fit_code_model(single.codes, settings.sync, m)))
         return gen
 
-    def draw(self, rng: np.random.Generator) -> Draw:
-        """One random sample: per-part displacements (see :func:`artiaug.compose.compose`) and limits."""
+    @property
+    def params(self) -> int:
+        """P, the length of a sample's parameter vector θ."""
         if self.mode == "scaling":
-            factors = {name: np.exp(rng.uniform(np.log(0.8), np.log(1.25), 3)) for name in self.lay.asset.links}
-            return Draw(scaling_displacements(self.lay, factors), {})
+            return 3 * len(self.lay.asset.links)
+        assert self.reference is not None
+        if self.mode == "synchronized":
+            return self.reference.maps.shape[2]
+        return sum(s.shape[1] for s, _ in self.piece_models)
+
+    def displace(self, theta: np.ndarray) -> list[np.ndarray]:
+        """Per-part (N_p, 3) displacements, metres, of parameters θ (P,), linear in θ: the global code
+        (``synchronized``), the per-piece codes one after another (``independent``), or each link's
+        three scale factors less one, in link order (``scaling``)."""
+        theta = np.asarray(theta, np.float64)
+        if self.mode == "scaling":
+            factors = {name: 1.0 + theta[3 * i:3 * i + 3] for i, name in enumerate(self.lay.asset.links)}
+            return scaling_displacements(self.lay, factors)
         ref = self.reference
         assert ref is not None and self.field is not None
         if self.mode == "synchronized":
-            code = ref.model.sample(1, rng)[0]
-            coefficients, limits = np.einsum("mkd,d->mk", ref.maps, code), ref.joint_limits(code)
+            coefficients = np.einsum("mkd,d->mk", ref.maps, theta)
+        else:
+            ends = np.cumsum([0] + [s.shape[1] for s, _ in self.piece_models])
+            coefficients = np.stack([s @ theta[a:b] for (s, _), a, b in zip(self.piece_models, ends[:-1], ends[1:],
+                                                                            strict=True)])
+        return self.field.displacements(ref.offsets(coefficients))
+
+    def draw(self, rng: np.random.Generator) -> Draw:
+        """One random sample: its parameters, per-part displacements (see :func:`artiaug.compose.compose`)
+        and limits."""
+        limits: dict[str, tuple[float, float]] = {}
+        if self.mode == "scaling":
+            theta = np.concatenate([np.exp(rng.uniform(np.log(0.8), np.log(1.25), 3)) - 1.0
+                                    for _ in self.lay.asset.links])
+        elif self.mode == "synchronized":
+            assert self.reference is not None
+            theta = self.reference.model.sample(1, rng)[0]
+            limits = self.reference.joint_limits(theta)
         else:  # no global code, so no object-level quantity such as a joint limit to carry
-            coefficients, limits = np.stack([s @ model.sample(1, rng)[0] for s, model in self.piece_models]), {}
-        return Draw(self.field.displacements(ref.offsets(coefficients)), limits)
+            theta = np.concatenate([model.sample(1, rng)[0] for _, model in self.piece_models])
+        return Draw(theta, self.displace(theta), limits)
 
     def draw_valid(self, rng: np.random.Generator, redraws: int) -> tuple[Draw, int, float]:
         """A draw that flips no well-shaped triangle: up to ``redraws`` new draws, then the last
         one's deformation (and its change of limits) halved until it flips none; the
-        deformation is linear in the coefficients, and zero coefficients are the reference.
+        deformation is linear in the parameters, and zero parameters are the reference.
 
         Returns the draw, the redraws made and the scale kept.
         """
@@ -369,7 +446,7 @@ class Generator:
         rest = {j.name: (j.lower, j.upper) for j in self.lay.asset.joints}
         limits = {n: tuple(r + scale * (v - r) for v, r in zip(lim, rest[n], strict=True))
                   for n, lim in drawn.limits.items()}
-        return Draw([d * scale for d in drawn.displacements], limits), tries, scale
+        return Draw(drawn.params * scale, [d * scale for d in drawn.displacements], limits), tries, scale
 
     def inverted(self, displacements: list[np.ndarray]) -> int:
         """Well-shaped triangles (visual meshes and pieces) that the displacements flip or collapse.
@@ -408,40 +485,204 @@ def _remove_sample(out: Path, name: str) -> None:
             shutil.rmtree(place)
 
 
-def emit(asset: Asset, pieces: list[Hull], piece_link: list[str], out: Path, name: str, settings: Settings,
-         provenance: dict) -> tuple[bool, str, list[str], float, float, Path]:
-    """Export one generated object, validate it, and move it to ``out/name`` or ``out/rejected/name``.
+@dataclass
+class Outcome:
+    """One exported and validated version of a sample: the report (``None`` if validation could
+    not run), whether it passed, why not, and its export and validation seconds."""
 
-    Returns (passed, reason, failed checks, export seconds, validate seconds, final folder).
-    """
-    from artiaug.validate import validate_asset
+    report: AssetReport | None
+    passed: bool
+    reason: str
+    failed: list[str]
+    seconds_export: float
+    seconds_validate: float
 
+
+def stage(asset: Asset, pieces: list[Hull], piece_link: list[str], folder: Path, settings: Settings,
+          provenance: dict, reference: StartDepths | None) -> Outcome:
+    """Export ``asset`` with its collision ``pieces`` to ``folder`` (replacing it) and validate it
+    against the ``reference``'s starting-pose contacts."""
     start = time.perf_counter()
     sim = make_sim_ready(asset, SimReadyConfig(), collisions=_pieces_by_link(asset, pieces, piece_link))
-    staging = out / ".staging" / name
-    write_asset(sim, staging, force=True, provenance=provenance)
+    write_asset(sim, folder, force=True, provenance=provenance)
     exported = time.perf_counter()
     try:
-        report = validate_asset(staging, settings.validate)
+        report = validate_asset(folder, settings.validate, reference=reference)
         passed, reason = report.passed, report.summary()
         failed = [c.name for c in report.checks if not c.passed]
     except ArtiaugError as exc:
         report, passed, reason, failed = None, False, str(exc), ["validate"]
-    validated = time.perf_counter()
-    final = out / name if passed else out / REJECTED_DIR / name
+    return Outcome(report, passed, reason, failed, exported - start, time.perf_counter() - exported)
+
+
+def place(out: Path, name: str, staged: Path, outcome: Outcome) -> Path:
+    """Move a staged sample to ``out/name`` or, failed, to ``out/rejected/name`` with its report."""
+    final = out / name if outcome.passed else out / REJECTED_DIR / name
     _remove_sample(out, name)  # a sample redone replaces its earlier outcome, passed or rejected
     final.parent.mkdir(parents=True, exist_ok=True)
-    os.replace(staging, final)
-    if not passed:
-        write_json(final / "validate.json", report if report is not None else {"error": reason})
-    return passed, reason, failed, exported - start, validated - exported, final
+    os.replace(staged, final)
+    if not outcome.passed:
+        write_json(final / "validate.json", outcome.report if outcome.report is not None else {"error": outcome.reason})
+    return final
+
+
+CORRECTABLE = frozenset({"sweep", "rest", "dynamics"})
+"""Checks whose failure correction and trimming address (parts passing through each other)."""
+
+
+def prepare_reference(work: Path, lay: Layout, thickness: float, config: ValidateConfig
+                      ) -> tuple[Layout, Path, StartDepths, StartDepths]:
+    """The reference as samples are made from it: its joint limits trimmed to where its own contact
+    begins (where the data itself collides), exported with its work-folder pieces as samples are
+    (``work/references/<id>``, with what was trimmed in its ``meta.json``).
+
+    Returns the layout with the trimmed limits, the folder, and the starting-pose contacts that
+    every sample is held to: of the exported folder (for validation) and of the in-memory
+    model (for correction and trimming).
+    """
+    zero = [np.zeros_like(pp.points) for pp in lay.parts]
+    untrimmed, pieces = compose(lay, zero, thickness)
+    memory = start_depths(piece_model(untrimmed, pieces, lay.piece_link).model, config)
+    limits = trim_limits(untrimmed, pieces, lay.piece_link, config, memory)
+    asset = untrimmed.with_limits(limits)
+    if limits:
+        lay = replace(lay, asset=lay.asset.with_limits(limits))
+        memory = start_depths(piece_model(asset, pieces, lay.piece_link).model, config)
+    folder = Path(work) / REFERENCE_DIR / lay.asset.object_id
+    sim = make_sim_ready(asset, SimReadyConfig(), collisions=_pieces_by_link(asset, pieces, lay.piece_link))
+    write_asset(sim, folder, force=True, provenance={"stage": "reference", "object_id": lay.asset.object_id,
+                                                       "trimmed": trim_record(untrimmed, asset)})
+    return lay, folder, start_depths(load_mujoco(folder / "mobility.urdf"), config), memory
+
+
+def range_kept(reference: Asset, limits: dict[str, tuple[float, float]]) -> dict[str, float]:
+    """Joint -> the width of ``limits`` over the width of the same joint's range in ``reference``."""
+    out = {}
+    for name, (lo, hi) in limits.items():
+        j = reference.joint(name)
+        out[name] = float((hi - lo) / (j.upper - j.lower)) if j.upper > j.lower else 1.0
+    return out
+
+
+def _chamfer(a: Asset, b: Asset, count: int = 2048) -> float:
+    """Symmetric mean nearest-vertex distance between two versions of one object (same topology),
+    as a share of ``a``'s diagonal, on ``count`` vertices drawn alike from both."""
+    from scipy.spatial import cKDTree
+
+    va, vb = a.all_vertices(), b.all_vertices()
+    rows = np.random.default_rng(0).choice(len(va), min(count, len(va)), replace=False)
+    pa, pb = va[rows], vb[rows]
+    d = 0.5 * (cKDTree(pb).query(pa)[0].mean() + cKDTree(pa).query(pb)[0].mean())
+    return float(d / max(a.bbox_diagonal(), 1e-12))
+
+
+@dataclass
+class _Reference:
+    """What sampling one reference needs: its layout (limits trimmed), generator, piece thickness
+    (metres), starting-pose contacts (of its exported folder and of its in-memory model) and
+    correction, built on first use."""
+
+    lay: Layout
+    gen: Generator
+    thickness: float
+    starts: StartDepths
+    memory: StartDepths
+    corrector: Corrector | None = None
+
+    def correct(self, settings: Settings) -> Corrector:
+        if self.corrector is None:
+            self.corrector = Corrector.build(self.lay, self.gen.displace, self.gen.params, settings.validate,
+                                             self.thickness, settings.correct, self.memory,
+                                             lambda theta: not self.gen.inverted(self.gen.displace(theta)))
+        return self.corrector
+
+
+def attempt(ref: _Reference, index: int, name: str, out: Path, settings: Settings) -> SampleRecord:
+    """Draw sample ``index`` of a reference, export and validate it; where parts pass through each
+    other, (1) trim joint ranges that reach past the reference's own to where contact begins,
+    (2) correct the parameters, (3) trim any range to where contact begins if each keeps at least
+    ``settings.min_kept`` of the reference's; place it in ``out`` or ``out/rejected``."""
+    lay, gen, mode = ref.lay, ref.gen, ref.gen.mode
+    start = time.perf_counter()
+    rng = seeded_rng(settings.seed, mode, lay.asset.object_id, index)
+    drawn, redraws, shrink = gen.draw_valid(rng, settings.max_redraws)
+    label = f"{lay.asset.name}_{index:03d}"
+    asset, pieces = compose(lay, drawn.displacements, ref.thickness, name=label, limits=drawn.limits)
+    asset.meta = {**lay.asset.meta, "anno_id": name}
+    composed = time.perf_counter() - start
+    provenance = {"stage": "sample", "mode": mode, "reference": lay.asset.object_id, "index": index,
+                  "seed": settings.seed, "redraws": redraws, "shrink": shrink}
+    staged = out / ".staging" / name
+    outcome = stage(asset, pieces, lay.piece_link, staged, settings, provenance, ref.starts)
+    first = outcome
+    seconds = [outcome.seconds_export, outcome.seconds_validate, 0.0]
+    correction: dict = {}
+    drawn_asset = asset
+
+    def failing() -> bool:
+        return not outcome.passed and set(outcome.failed) <= CORRECTABLE
+
+    def retrim(keep: dict[str, tuple[float, float]] | None) -> dict[str, tuple[float, float]]:
+        t = time.perf_counter()
+        limits = trim_limits(asset, pieces, lay.piece_link, settings.validate, ref.memory, keep)
+        seconds[2] += time.perf_counter() - t
+        return limits
+
+    def again() -> Outcome:
+        extra = {"correction": correction, "trimmed": trim_record(drawn_asset, asset)}
+        result = stage(asset, pieces, lay.piece_link, staged, settings, {**provenance, **extra}, ref.starts)
+        seconds[0] += result.seconds_export
+        seconds[1] += result.seconds_validate
+        return result
+
+    own = {j.name: (j.lower, j.upper) for j in lay.asset.joints if j.limited}
+    if failing() and settings.trim:
+        beyond = retrim(own)
+        if beyond:
+            asset = asset.with_limits(beyond)
+            outcome = again()
+    if failing() and settings.correct.enabled:
+        t = time.perf_counter()
+        limits = {j.name: (j.lower, j.upper) for j in asset.joints if j.limited}
+        fixed = ref.correct(settings).correct(drawn.params, limits)
+        displacements = gen.displace(fixed.params)
+        seconds[2] += time.perf_counter() - t
+        correction = {"iterations": fixed.iterations, "scale": fixed.scale, "excess_before": fixed.excess[0],
+                      "excess_after": fixed.excess[1], "chamfer": 0.0, "seconds": fixed.seconds}
+        if not np.array_equal(fixed.params, drawn.params) and not gen.inverted(displacements):
+            t = time.perf_counter()
+            corrected, pieces = compose(lay, displacements, ref.thickness, name=label, limits=limits)
+            corrected.meta = asset.meta
+            correction["chamfer"] = _chamfer(asset, corrected)
+            asset = corrected
+            composed += time.perf_counter() - t
+            outcome = again()
+    if failing() and settings.trim:
+        cut = retrim(None)
+        if cut and min(range_kept(lay.asset, {**own, **cut}).values()) >= settings.min_kept:
+            asset = asset.with_limits(cut)
+            outcome = again()
+    final = place(out, name, staged, outcome)
+    apd = outcome.report.apd if outcome.report is not None else float("nan")
+    limits = {j.name: (j.lower, j.upper) for j in asset.joints if j.limited and j.name in own}
+    return SampleRecord(name, lay.asset.object_id, mode, index, outcome.passed, first.passed,
+                        "" if outcome.passed else outcome.reason, outcome.failed, first.failed, redraws, shrink,
+                        bool(correction), correction, range_kept(lay.asset, limits), apd, composed, seconds[0],
+                        seconds[1], seconds[2], str(final))
+
+
+def sample_name(ref_id: str, mode: str, index: int) -> str:
+    """The folder name of attempt ``index`` of reference ``ref_id`` in ``mode``."""
+    return f"{ref_id}-{mode[:4]}-{index:03d}" if mode != "synchronized" else f"{ref_id}-{index:03d}"
 
 
 def sample(work: Path, references: dict[str, Path], out: Path, settings: Settings, mode: str = "synchronized",
            progress: Progress | None = None) -> list[SampleRecord]:
-    """``settings.per_shape`` samples of every reference (object id -> folder), exported and validated.
+    """``settings.per_shape`` accepted samples of every reference (object id -> folder), each exported
+    and validated (corrected and trimmed where it fails), drawing new codes for rejected ones up to
+    ``settings.attempts`` x ``per_shape`` attempts per reference.
 
-    Samples already under ``out`` (or ``out/rejected``) from an earlier run with the
+    Attempts already under ``out`` (or ``out/rejected``) from an earlier run with the
     same settings, mode and synchronization are kept and reported again, not redone;
     those of an earlier run with other settings are removed, so the folder never mixes runs.
     """
@@ -458,32 +699,31 @@ def sample(work: Path, references: dict[str, Path], out: Path, settings: Setting
                 if name and Path(name).name == name:  # a sample folder's own name, nothing above it
                     _remove_sample(out, name)
     records: list[SampleRecord] = []
+    cap = settings.attempts * settings.per_shape
     for ref_id, folder in references.items():
         lay = reference_layout(work, ref_id, folder)
         reference = read_reference(work, ref_id) if mode != "scaling" else None
-        gen: Generator | None = None
-        for k in range(settings.per_shape):
-            name = f"{ref_id}-{mode[:4]}-{k:03d}" if mode != "synchronized" else f"{ref_id}-{k:03d}"
+        thickness = settings.decompose.min_thickness * lay.asset.bbox_diagonal()
+        state: _Reference | None = None
+        accepted = index = 0
+        while accepted < settings.per_shape and index < cap:
+            name = sample_name(ref_id, mode, index)
             if progress:
                 progress(name)
             old = previous.get(name)
             if old is not None and Path(old.path).is_dir():
-                records.append(old)
-                continue
-            gen = gen or Generator.build(lay, reference, mode, settings)
-            start = time.perf_counter()
-            rng = seeded_rng(settings.seed, mode, ref_id, k)
-            drawn, redraws, shrink = gen.draw_valid(rng, settings.max_redraws)
-            asset, pieces = compose(lay, drawn.displacements, settings.decompose.min_thickness,
-                                    name=f"{lay.asset.name}_{k:03d}", limits=drawn.limits)
-            asset.meta = {**lay.asset.meta, "anno_id": name}
-            composed = time.perf_counter()
-            passed, reason, failed, t_export, t_validate, final = emit(
-                asset, pieces, lay.piece_link, out, name, settings,
-                {"stage": "sample", "mode": mode, "reference": ref_id, "index": k, "seed": settings.seed,
-                 "redraws": redraws, "shrink": shrink})
-            records.append(SampleRecord(name, ref_id, mode, passed, "" if passed else reason, failed, redraws, shrink,
-                                        composed - start, t_export, t_validate, str(final)))
+                record = old
+            else:
+                if state is None:
+                    lay, _, starts, memory = prepare_reference(work, lay, thickness, settings.validate)
+                    state = _Reference(lay, Generator.build(lay, reference, mode, settings), thickness, starts,
+                                       memory)
+                record = attempt(state, index, name, out, settings)
+            records.append(record)
+            accepted += record.passed
+            index += 1
+        if accepted < settings.per_shape:
+            log.warning("%s: %d of %d samples accepted after %d attempts", ref_id, accepted, settings.per_shape, cap)
         # so an interrupted run resumes from here
         write_json(out / REPORT_FILE, {"fingerprint": fingerprint, "samples": records})
     shutil.rmtree(out / ".staging", ignore_errors=True)

@@ -14,7 +14,7 @@ import time
 import zlib
 from collections import Counter
 from collections.abc import Callable, Iterable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +46,7 @@ from artiaug.io.workfolder import read_json, write_json
 from artiaug.simready import Hull, SimReadyAsset, SimReadyConfig, make_sim_ready
 from artiaug.transforms import apply, invert
 from artiaug.validate import AssetReport, Check, ValidateConfig, validate_asset
+from artiaug.validate.trim import trim_limits, trim_record
 
 log = logging.getLogger(__name__)
 
@@ -214,7 +215,7 @@ FINE_PIECES = DecomposeConfig(threshold=0.02, max_pieces=64)
 def convert(object_dir: Path, out: Path, *, config: SimReadyConfig | None = None, force: bool = False,
             collision: str = "pieces", decompose_config: DecomposeConfig | None = None,
             refine: DecomposeConfig | None = FINE_PIECES, validate_config: ValidateConfig | None = None,
-            jobs: int | None = None) -> Path:
+            jobs: int | None = None, trim: bool = False) -> Path:
     """Ingest one object folder and write it back, shape unchanged, as a sim-ready folder.
 
     ``collision`` is ``pieces`` (convex pieces of each link, from the cache or
@@ -222,6 +223,9 @@ def convert(object_dir: Path, out: Path, *, config: SimReadyConfig | None = None
     ``refine``, the asset is swept first (``validate_config``); the links of
     every body pair that penetrates beyond the tolerance are decomposed again
     with ``refine``, since coarse pieces bridge gaps that the meshes keep open.
+    With ``trim``, joints whose sweep still penetrates have their limits trimmed
+    to where contact begins (:func:`~artiaug.validate.trim.trim_limits`); ``meta.json``
+    records what each gave up.
     """
     if collision not in COLLISION_MODES:
         raise ArtiaugError(f"unknown collision mode '{collision}'", element="--collision",
@@ -230,13 +234,22 @@ def convert(object_dir: Path, out: Path, *, config: SimReadyConfig | None = None
     config = config or SimReadyConfig()
     provenance: dict = {"stage": "convert", "source": str(Path(object_dir).resolve()), "collision": collision}
     if collision == "hull":
-        return write_asset(make_sim_ready(asset, config), out, force=force, provenance=provenance)
-    decompose_config = decompose_config or DecomposeConfig()
-    pieces = {lp.link: lp.pieces for lp in link_pieces([asset], decompose_config, jobs)}
-    provenance["decompose"] = asdict(decompose_config)
-    sim = make_sim_ready(asset, config, collisions=pieces_in_link_frames(asset, pieces))
-    if refine is not None:
-        sim, provenance["refined"] = _refine(asset, sim, pieces, config, refine, validate_config, jobs)
+        sim = make_sim_ready(asset, config)
+    else:
+        decompose_config = decompose_config or DecomposeConfig()
+        pieces = {lp.link: lp.pieces for lp in link_pieces([asset], decompose_config, jobs)}
+        provenance["decompose"] = asdict(decompose_config)
+        sim = make_sim_ready(asset, config, collisions=pieces_in_link_frames(asset, pieces))
+        if refine is not None:
+            sim, provenance["refined"] = _refine(asset, sim, pieces, config, refine, validate_config, jobs)
+    if trim:
+        frames = asset.link_transforms()
+        hulls = [(Hull(apply(frames[name], h.vertices), h.faces), name) for name, found in sim.collisions.items()
+                 for h in found]
+        limits = trim_limits(asset, [h for h, _ in hulls], [n for _, n in hulls], validate_config or ValidateConfig())
+        trimmed = asset.with_limits(limits)
+        provenance["trimmed"] = trim_record(asset, trimmed)
+        sim = replace(sim, asset=trimmed)
     return write_asset(sim, out, force=force, provenance=provenance)
 
 

@@ -2,7 +2,8 @@
 
 A file may hold any of these tables (every key optional)::
 
-    [augment]    shots, per_shape, seed, blend, min_quality, max_redraws, sheet
+    [augment]    shots, per_shape, seed, blend, min_quality, max_redraws, sheet, attempts, trim, min_kept
+    [correct]    enabled, steps, margin, damping (see CorrectConfig)
     [decompose]  any field of DecomposeConfig (threshold, max_pieces, ...)
     [train]      epochs, max_pairs, lr, freeze_encoder
     [sync]       any field of SyncConfig (code_dim, components, covariance_reg, spread, ...)
@@ -22,6 +23,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+from artiaug.correct import CorrectConfig
 from artiaug.decompose.convex import DecomposeConfig
 from artiaug.errors import ArtiaugError
 from artiaug.synchronize import SyncConfig
@@ -56,6 +58,11 @@ class Settings:
             over the squared longest edge; 0.87 equilateral) exceeds this must not flip.
         max_redraws: new codes drawn for one sample while it would flip such a triangle.
         sheet: samples shown on each reference's contact sheet.
+        attempts: attempts per reference at most, as a multiple of ``per_shape``: a sample that
+            still fails after correction is kept under ``rejected/`` and a new code is drawn.
+        trim: a sample that still has parts passing through each other after correction has
+            its joint limits trimmed to where contact begins (recorded in its ``meta.json``)...
+        min_kept: ...if every trimmed joint keeps at least this share of its range.
         source: the settings file read, ``None`` for defaults.
     """
 
@@ -67,10 +74,14 @@ class Settings:
     min_quality: float = 0.05
     max_redraws: int = 10
     sheet: int = 15
+    attempts: int = 4
+    trim: bool = True
+    min_kept: float = 0.5
     decompose: DecomposeConfig = field(default_factory=DecomposeConfig)
     train: TrainSettings = field(default_factory=TrainSettings)
     sync: SyncConfig = field(default_factory=SyncConfig)
     validate: ValidateConfig = field(default_factory=ValidateConfig)
+    correct: CorrectConfig = field(default_factory=CorrectConfig)
     source: str | None = None
 
     def as_dict(self) -> dict[str, Any]:
@@ -142,7 +153,7 @@ def load_settings(category: str, path: Path | None = None, **overrides: Any) -> 
         except tomllib.TOMLDecodeError as exc:
             raise ArtiaugError(f"not valid TOML ({exc})", path=path, fix="fix the syntax") from exc
         tables = {"decompose": DecomposeConfig, "train": TrainSettings, "sync": SyncConfig,
-                  "validate": ValidateConfig}
+                  "validate": ValidateConfig, "correct": CorrectConfig}
         for key in data:
             if key not in (*tables, "augment"):
                 raise ArtiaugError(f"unknown table [{key}]", path=path, element=f"[{key}]",
@@ -164,6 +175,9 @@ def load_settings(category: str, path: Path | None = None, **overrides: Any) -> 
         change.update(_values(settings, top, path, "augment"))
         settings = replace(settings, **change)
     settings = replace(settings, **{k: v for k, v in overrides.items() if v is not None})
+    if settings.attempts < 1 or not 0.0 < settings.min_kept <= 1.0:
+        raise ArtiaugError(f"attempts {settings.attempts}, min_kept {settings.min_kept}", element="[augment]",
+                           fix="use at least 1 attempt per sample and a min_kept in (0, 1]")
     if settings.shots < 2 or settings.per_shape < 1:
         raise ArtiaugError(f"shots {settings.shots}, per_shape {settings.per_shape}", element="--shots/--per-shape",
                            fix="use at least 2 shots and 1 sample per shape")

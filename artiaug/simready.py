@@ -69,6 +69,18 @@ def _principal(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return centre, vt, extent
 
 
+def thickened(points: np.ndarray, min_thickness: float) -> np.ndarray:
+    """(N', 3) distinct ``points`` (N, 3), with a copy on each side along every principal direction
+    in which they are thinner than ``min_thickness`` metres, so that their hull has that thickness."""
+    points = np.unique(np.asarray(points, dtype=np.float64), axis=0)
+    _, directions, extent = _principal(points)
+    for d, e in zip(directions, extent, strict=True):
+        if e < min_thickness:
+            half = 0.5 * (min_thickness - e) * d
+            points = np.concatenate([points + half, points - half])
+    return points
+
+
 def convex_hull(points: np.ndarray, min_thickness: float) -> Hull:
     """Convex hull of (N, 3) points, thickened to ``min_thickness`` metres where it is flatter.
 
@@ -78,12 +90,7 @@ def convex_hull(points: np.ndarray, min_thickness: float) -> Hull:
     import trimesh
     from scipy.spatial import QhullError
 
-    points = np.unique(np.asarray(points, dtype=np.float64), axis=0)
-    _, directions, extent = _principal(points)
-    for d, e in zip(directions, extent, strict=True):
-        if e < min_thickness:
-            half = 0.5 * (min_thickness - e) * d
-            points = np.concatenate([points + half, points - half])
+    points = thickened(points, min_thickness)
     try:
         hull = trimesh.convex.convex_hull(points)
     except QhullError:  # nearly degenerate input: let qhull joggle it

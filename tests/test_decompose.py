@@ -31,7 +31,7 @@ from artiaug.io.pieces import (
 from artiaug.io.workfolder import read_json
 from artiaug.pipeline import body_links, convert, link_pieces
 from artiaug.simready import Hull
-from artiaug.validate.run import _joints, _pair_depths, load_mujoco, validate_asset
+from artiaug.validate.run import geom_contacts, load_mujoco, movable_joints, validate_asset
 
 # A U in the xy plane (bar along x at the bottom, prongs up to y = 0.2, 4 cm deep in z),
 # and a 6 cm box sliding down the U's opening along -y: its bottom face is at y = 0.14 - q.
@@ -83,12 +83,12 @@ def _contact_depths(folder: Path, values: np.ndarray) -> np.ndarray:
 
     model = load_mujoco(folder / "mobility.urdf")
     data = mujoco.MjData(model)
-    [joint] = _joints(model)
+    [joint] = movable_joints(model)
     out = []
     for q in values:
         qpos = model.qpos0.copy()
         qpos[joint.qpos] = q
-        out.append(max(_pair_depths(model, data, qpos).values(), default=0.0))
+        out.append(max((c.depth for c in geom_contacts(model, data, qpos).values()), default=0.0))
     return np.array(out)
 
 

@@ -54,15 +54,27 @@ def test_extra_articulation_states_join_the_sweep_contexts():
     assert extra["b=0.5"] == {1: 1.0} and extra["others=0.5"] == {1: 1.0, 2: 2.0}
 
 
-def test_synchronized_limits_stay_within_the_members_ranges():
-    limits = np.array([[[-0.5, 1.0]], [[0.0, 0.8]], [[-0.8, 0.0]]])  # three members, one joint
+def _reference(limits: np.ndarray) -> Reference:
+    """A synchronized reference "a" among members a, b, c with these (3, 1, 2) joint limits."""
     codes = np.eye(3) * np.sqrt(3)
-    ref = Reference("r", ["a", "b", "c"], np.zeros((1, 16, 42, 3)), np.zeros((1, 42, 3)), np.zeros((80, 3), int),
-                    np.zeros((1, 3)), np.ones(1), np.zeros((3, 1, 16)), np.zeros((1, 16, 3)), codes,
-                    CodeModel(np.ones(1), np.zeros((1, 3)), np.eye(3)[None]), ["j"], limits,
-                    np.linalg.lstsq(codes, limits.reshape(3, -1), rcond=None)[0].reshape(3, 1, 2))
+    return Reference("a", ["a", "b", "c"], np.zeros((1, 16, 42, 3)), np.zeros((1, 42, 3)), np.zeros((80, 3), int),
+                     np.zeros((1, 3)), np.ones(1), np.zeros((3, 1, 16)), np.zeros((1, 16, 3)), codes,
+                     CodeModel(np.ones(1), np.zeros((1, 3)), np.eye(3)[None]), ["j"], limits,
+                     np.linalg.lstsq(codes, limits.reshape(3, -1), rcond=None)[0].reshape(3, 1, 2))
+
+
+def test_synchronized_limits_stay_within_the_members_ranges():
+    limits = np.array([[[-0.5, 1.0]], [[0.0, 0.8]], [[-0.4, 0.6]]])  # three members, one joint
+    ref = _reference(limits)
     for i in range(3):  # each member's own code gives back its own limits
-        assert ref.joint_limits(codes[i])["j"] == pytest.approx(tuple(limits[i, 0]))
+        assert ref.joint_limits(ref.codes[i])["j"] == pytest.approx(tuple(limits[i, 0]))
     for code in np.random.default_rng(0).normal(scale=5.0, size=(50, 3)):  # far codes stay in range
         lo, hi = ref.joint_limits(code)["j"]
-        assert 0.8 - 1e-9 <= hi - lo <= 1.5 + 1e-9 and -0.4 - 1e-9 <= (lo + hi) / 2 <= 0.4 + 1e-9
+        assert 0.8 - 1e-9 <= hi - lo <= 1.5 + 1e-9 and 0.1 - 1e-9 <= (lo + hi) / 2 <= 0.4 + 1e-9
+
+
+def test_members_storing_a_part_at_other_rest_angles_leave_the_reference_its_own_range():
+    """Bucket handles: one member's handle rests up, another's down, so their numbers are no common range."""
+    ref = _reference(np.array([[[-2.64, 0.71]], [[0.0, 4.62]], [[-1.27, 1.27]]]))
+    for code in np.random.default_rng(0).normal(size=(10, 3)):
+        assert ref.joint_limits(code)["j"] == pytest.approx((-2.64, 0.71))

@@ -19,7 +19,7 @@ from tests.conftest import assert_same_shape_and_joints
 
 # SAPIEN comes with the dev extra; where it could not be installed the other simulators still count
 SAPIEN = importlib.util.find_spec("sapien") is not None
-LOADS = ("load_mujoco", "load_pybullet", "dynamics", *(("load_sapien",) if SAPIEN else ()))
+LOADS = ("load_mujoco", "load_pybullet", *(("load_sapien",) if SAPIEN else ()))
 
 
 @pytest.fixture(scope="module")
@@ -65,6 +65,9 @@ def test_every_converted_object_loads_and_articulates(converted: dict[str, tuple
             assert check is not None and check.passed, f"{r.path}: {name}: {check and check.detail}"
     passed = sum(r.passed for r in reports)
     assert passed >= 40, f"only {passed}/61 pass the sweep with hull collision (44 measured)"
+    # driven, a part reaches both limits wherever the sweep finds nothing in its way
+    stuck = [r.summary() for r in reports if r.check("sweep").passed and not r.check("dynamics").passed]
+    assert not stuck, stuck
 
 
 @pytest.fixture(scope="module")

@@ -1,11 +1,13 @@
 """Validation on tiny objects whose answer is known: a lid that swings into a post, and one that does not."""
 
 import dataclasses
+import os
 import re
 from pathlib import Path
 
 import numpy as np
 import pytest
+import trimesh
 
 from artiaug.asset import Joint, SurfaceMesh, Visual
 from artiaug.demo import make_demo_asset
@@ -54,7 +56,7 @@ def test_tolerance_is_a_fraction_of_the_diagonal(tmp_path: Path):
     folder = _object(tmp_path, with_post=True)
     strict = validate_asset(folder, ValidateConfig(tolerance=0.01, pybullet=False))
     loose = validate_asset(folder, ValidateConfig(tolerance=10.0, pybullet=False))
-    assert not strict.passed and loose.passed
+    assert not strict.check("sweep").passed and loose.check("sweep").passed
     assert loose.worst is not None and loose.worst.depth == pytest.approx(strict.worst.depth)
 
 
@@ -74,7 +76,9 @@ def test_continuous_joint_sweeps_a_full_turn(tmp_path: Path):
     # a full turn (0 .. 2 pi) also swings the lid down through the body, which [-1.5, 0] never did
     assert not report.passed
     assert report.failures[0].joint == "hinge" and report.failures[0].value > 0.1
-    assert report.check("load_pybullet").passed and report.check("dynamics").passed
+    assert report.check("load_pybullet").passed
+    # driven round, the lid jams on the body it would pass through
+    assert not report.check("dynamics").passed and "hinge driven to turn" in report.check("dynamics").detail
 
 
 def test_a_nearly_flat_visual_gets_a_back_sheet_and_loads(tmp_path: Path):
@@ -124,3 +128,27 @@ def test_limit_mismatch_names_the_joint_and_both_ranges():
     joint = Joint("hinge", "revolute", "body", "lid", np.eye(4), lower=-1.5, upper=0.0)
     assert limit_mismatch(joint, -1.5 + 1e-7, 0.0, 1e-6) is None
     assert limit_mismatch(joint, -1.5, 0.25, 1e-6) == "joint 'hinge' limits [-1.5, 0.25], file [-1.5, 0]"
+
+
+def test_a_folder_rewritten_in_place_is_validated_as_it_now_is(tmp_path: Path):
+    """MuJoCo caches meshes by path: a sample exported again to the same folder (after correction)
+    must be checked with its new meshes, not the ones it had. Here the lid's collision meshes are
+    rewritten, byte for byte the same length and with the same time stamp (as when both writes
+    fall within one second), first as they are and then moved into the body."""
+    folder = convert(write_hinge(tmp_path / "free"), tmp_path / "free-out")
+    lid = sorted((folder / "textured_objs").glob("lid-collision-*.obj"))
+    meshes = [trimesh.load(f, process=False, force="mesh") for f in lid]
+
+    def write(shift: float) -> None:
+        for f, mesh in zip(lid, meshes, strict=True):
+            rows = [f"v {x:+.6e} {y:+.6e} {z:+.6e}" for x, y, z in np.asarray(mesh.vertices) + [0.0, shift, 0.0]]
+            rows += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in np.asarray(mesh.faces)]
+            f.write_text("\n".join(rows) + "\n")
+            os.utime(f, ns=(0, 10**18))
+
+    config = ValidateConfig(pybullet=False)
+    write(0.0)
+    assert validate_asset(folder, config).check("sweep").passed
+    write(-0.04)  # the lid now sits 4 cm into the body at rest and so through it as it swings
+    report = validate_asset(folder, config)
+    assert report.rest_contacts and max(report.rest_contacts.values()) > 0.05

@@ -83,7 +83,8 @@ class Penetration:
 
 @dataclass
 class Check:
-    """One check of one asset: ``name`` (load_mujoco, sweep, dynamics, load_pybullet), outcome, details."""
+    """One check of one asset: ``name`` (load_mujoco, sweep, rest, dynamics, load_pybullet, load_sapien), outcome,
+    details."""
 
     name: str
     passed: bool
@@ -100,6 +101,12 @@ class AssetReport:
             original is visible).
         worst: the deepest new penetration over all sweeps, passing or not.
         failures: every pair whose new penetration exceeds the tolerance (worst per pair).
+        start_failures: with a reference, every body pair whose contact in a sweep's starting
+            pose is deeper than the reference's same contact by more than the tolerance
+            (``depth`` is the excess over the reference's).
+        apd: average penetration depth: over every sweep state (each joint, context and
+            step), the deepest contact beyond its allowance (0 where none), averaged, as a
+            share of the diagonal (the paper's APD, which it quotes x 10^2).
     """
 
     path: str
@@ -109,6 +116,8 @@ class AssetReport:
     rest_contacts: dict[str, float] = field(default_factory=dict)
     worst: Penetration | None = None
     failures: list[Penetration] = field(default_factory=list)
+    start_failures: list[Penetration] = field(default_factory=list)
+    apd: float = 0.0
     warnings: list[str] = field(default_factory=list)
     seconds: float = 0.0
 

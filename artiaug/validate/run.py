@@ -5,6 +5,7 @@ and :mod:`artiaug.validate.sapien_check` import simulators."""
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,9 +27,19 @@ class _Joint:
     upper: float
     continuous: bool
 
+    rest = 0.0
+    """The value at which the geometry is stored (PartNet-Mobility models every part at 0), and so
+    the pose whose contacts are by design, even where the limits exclude it."""
+
     @property
-    def rest(self) -> float:
-        return float(np.clip(0.0, self.lower, self.upper))
+    def start(self) -> float:
+        """The rest value clipped into the limits: where the driven dynamics begin."""
+        return self.rest if self.continuous else float(np.clip(self.rest, self.lower, self.upper))
+
+    @property
+    def span(self) -> float:
+        """The range, radians or metres (one turn for a continuous joint)."""
+        return 2 * np.pi if self.continuous else self.upper - self.lower
 
     def values(self, steps: int) -> np.ndarray:
         """(steps,) joint values over the range (one full turn for a continuous joint)."""
@@ -38,15 +49,22 @@ class _Joint:
 
 
 def load_mujoco(urdf: Path):
-    """Compile ``urdf`` with parent-child contacts enabled -> ``mujoco.MjModel``. Raises on failure."""
+    """Compile ``urdf`` with parent-child contacts enabled -> ``mujoco.MjModel``. Raises on failure.
+
+    MuJoCo's asset cache is cleared first: it keys meshes by path, so a folder rewritten in
+    place (a sample exported again after correction) would otherwise be checked with the
+    meshes it had before.
+    """
     import mujoco
 
+    mujoco.mj_clearCache(mujoco.mj_getCache())
     spec = mujoco.MjSpec.from_file(str(urdf))
     spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_FILTERPARENT
     return spec.compile()
 
 
-def _joints(model) -> list[_Joint]:
+def movable_joints(model) -> list[_Joint]:
+    """The hinge and slide joints of ``model``, in model order."""
     import mujoco
 
     hinge, slide = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)
@@ -80,8 +98,23 @@ def _diagonal(model, data) -> float:
     return float(np.linalg.norm(allp.max(0) - allp.min(0)))
 
 
-def _pair_depths(model, data, qpos: np.ndarray) -> dict[tuple[int, int], float]:
-    """Set ``qpos``, run kinematics and collision -> {(geom a, geom b): deepest penetration, metres}.
+@dataclass(frozen=True)
+class Contact:
+    """The deepest contact of one pair of collision geoms in one state.
+
+    Attributes:
+        geoms: the two geom ids, smaller first.
+        depth: penetration, metres (positive: overlapping).
+        normal: (3,) unit contact normal in the world frame, pointing from ``geoms[0]`` to ``geoms[1]``.
+    """
+
+    geoms: tuple[int, int]
+    depth: float
+    normal: np.ndarray
+
+
+def geom_contacts(model, data, qpos: np.ndarray) -> dict[tuple[int, int], Contact]:
+    """Set ``qpos``, run kinematics and collision -> {(geom a, geom b): deepest :class:`Contact`}.
 
     Pairs are geoms, not bodies, so that a part made of convex pieces is
     measured piece by piece (see :class:`_Baseline`). Pairs within one body are
@@ -92,31 +125,53 @@ def _pair_depths(model, data, qpos: np.ndarray) -> dict[tuple[int, int], float]:
     data.qpos[:] = qpos
     mujoco.mj_kinematics(model, data)
     mujoco.mj_collision(model, data)
-    depths: dict[tuple[int, int], float] = {}
-    for c in data.contact[: data.ncon]:
-        depth = -float(c.dist)
-        if depth <= 0 or model.geom_bodyid[c.geom1] == model.geom_bodyid[c.geom2]:
-            continue
-        pair = (min(int(c.geom1), int(c.geom2)), max(int(c.geom1), int(c.geom2)))
-        if depth > depths.get(pair, 0.0):
-            depths[pair] = depth
-    return depths
+    found: dict[tuple[int, int], Contact] = {}
+    if not data.ncon:
+        return found
+    contacts = data.contact
+    depth = -np.asarray(contacts.dist, dtype=np.float64)
+    g1, g2 = np.asarray(contacts.geom1), np.asarray(contacts.geom2)
+    keep = (depth > 0) & (model.geom_bodyid[g1] != model.geom_bodyid[g2])
+    frames = np.asarray(contacts.frame)
+    for i in np.flatnonzero(keep)[np.argsort(-depth[keep], kind="stable")]:  # deepest first
+        a, b = int(g1[i]), int(g2[i])
+        pair = (min(a, b), max(a, b))
+        if pair not in found:
+            normal = frames[i, :3].astype(np.float64)
+            found[pair] = Contact(pair, float(depth[i]), normal if a < b else -normal)
+    return found
 
 
-def _body_depths(model, data, qpos: np.ndarray) -> dict[tuple[int, int], float]:
-    """Like :func:`_pair_depths`, but only the deepest contact of each body pair (keyed by the
+def body_contacts(model, data, qpos: np.ndarray) -> dict[tuple[int, int], Contact]:
+    """Like :func:`geom_contacts`, but only the deepest contact of each body pair (keyed by the
     pair of the two bodies' first geoms)."""
-    out: dict[tuple[int, int], float] = {}
-    for pair, depth in _pair_depths(model, data, qpos).items():
+    out: dict[tuple[int, int], Contact] = {}
+    for pair, contact in geom_contacts(model, data, qpos).items():
         a, b = _body_pair(model, pair)
         key = (int(model.body_geomadr[a]), int(model.body_geomadr[b]))
-        out[key] = max(out.get(key, 0.0), depth)
+        if key not in out or contact.depth > out[key].depth:
+            out[key] = contact
     return out
 
 
 def _body_pair(model, pair: tuple[int, int]) -> tuple[int, int]:
     a, b = sorted((int(model.geom_bodyid[pair[0]]), int(model.geom_bodyid[pair[1]])))
     return a, b
+
+
+PairKey = tuple[str, int, str, int]
+"""A geom pair named so that another asset of the same structure names it alike: (body, rank of the
+geom among its body's geoms) for each geom, in name order."""
+
+
+def pair_key(model, pair: tuple[int, int]) -> PairKey:
+    """The :data:`PairKey` of geom ``pair`` in ``model``."""
+    ends = []
+    for g in pair:
+        body = int(model.geom_bodyid[g])
+        ends.append((model.body(body).name or "world", g - int(model.body_geomadr[body])))
+    (a, ra), (b, rb) = sorted(ends)
+    return a, ra, b, rb
 
 
 @dataclass
@@ -135,14 +190,14 @@ class _Baseline:
     members: dict[tuple[int, int], set[int]]
 
     @classmethod
-    def of(cls, model, depths: dict[tuple[int, int], float]) -> _Baseline:
+    def of(cls, model, contacts: dict[tuple[int, int], Contact]) -> _Baseline:
         bodies: dict[tuple[int, int], float] = {}
         members: dict[tuple[int, int], set[int]] = {}
-        for pair, depth in depths.items():
+        for pair, contact in contacts.items():
             key = _body_pair(model, pair)
-            bodies[key] = max(bodies.get(key, 0.0), depth)
+            bodies[key] = max(bodies.get(key, 0.0), contact.depth)
             members.setdefault(key, set()).update(pair)
-        return cls(depths, bodies, members)
+        return cls({p: c.depth for p, c in contacts.items()}, bodies, members)
 
     def allowance(self, model, pair: tuple[int, int]) -> float:
         if pair in self.pairs:
@@ -166,56 +221,154 @@ def _contexts(joints: list[_Joint], swept: _Joint,
     for j in others:
         contexts.extend((f"{j.name}={label}", {j.qpos: value(j, s)}) for label, s in levels)
     if len(others) > 1:
-        contexts.extend((f"others={label}", {j.qpos: value(j, s) for j in others}) for label, s in levels)
+        contexts.extend((f"others={label}", {o.qpos: value(o, s) for o in others}) for label, s in levels)
     return contexts
 
 
-def sweep(model, config: ValidateConfig, report: AssetReport) -> None:
-    """Sweep every movable joint in every context; record rest contacts, the worst and failing pairs."""
-    import mujoco
+@dataclass(frozen=True)
+class Excess:
+    """A contact deeper than it may be.
 
-    data = mujoco.MjData(model)
-    joints = _joints(model)
+    Attributes:
+        contact: the contact.
+        allowance: metres it may reach: its sweep's rest depth (a sweep state), or the
+            reference's depth of the same pair in the same starting pose (a starting pose).
+        qpos: (nq,) the state.
+        joint: the swept joint; ``value`` its value; ``context`` the other joints' state.
+        start: True for a sweep's starting pose measured against the reference.
+    """
+
+    contact: Contact
+    allowance: float
+    qpos: np.ndarray
+    joint: str
+    value: float
+    context: str
+    start: bool = False
+
+    @property
+    def new(self) -> float:
+        """Metres beyond the allowance."""
+        return self.contact.depth - self.allowance
+
+
+StartDepths = dict[tuple[str, str], dict[PairKey, float]]
+"""The contacts of each sweep's starting pose: (swept joint, context) -> {pair: depth, metres}."""
+
+
+def _measure(config: ValidateConfig) -> Callable[..., dict[tuple[int, int], Contact]]:
+    return geom_contacts if config.contacts == "geoms" else body_contacts
+
+
+def _starts(model, joints: list[_Joint], config: ValidateConfig) -> Iterator[tuple[_Joint, str, np.ndarray]]:
+    """Every sweep's starting pose: (swept joint, context label, (nq,) qpos with the swept joint at rest)."""
     rest = model.qpos0.copy()
     for j in joints:
         rest[j.qpos] = j.rest
-    measure = _pair_depths if config.contacts == "geoms" else _body_depths
+    for j in joints:
+        for label, fixed in _contexts(joints, j, config.states):
+            base = rest.copy()
+            for adr, value in fixed.items():
+                base[adr] = value
+            yield j, label, base
+
+
+def start_depths(model, config: ValidateConfig) -> StartDepths:
+    """The :data:`StartDepths` of ``model`` (a reference, for :func:`excesses`)."""
+    import mujoco
+
+    data = mujoco.MjData(model)
+    measure = _measure(config)
+    return {(j.name, label): {pair_key(model, p): c.depth for p, c in measure(model, data, base).items()}
+            for j, label, base in _starts(model, movable_joints(model), config)}
+
+
+def excesses(model, config: ValidateConfig, reference: StartDepths | None = None,
+             margin: float = 0.0) -> list[Excess]:
+    """Every contact, over every sweep of every joint, deeper than its allowance plus ``margin`` metres.
+
+    A sweep state is measured against its starting pose (:class:`_Baseline`); with a
+    ``reference``, each starting pose is also measured against the reference's
+    depth of the same pair in the same starting pose.
+    """
+    import mujoco
+
+    data = mujoco.MjData(model)
+    measure = _measure(config)
+    found: list[Excess] = []
+    for j, label, base in _starts(model, movable_joints(model), config):
+        contacts = measure(model, data, base)
+        if reference is not None:
+            theirs = reference.get((j.name, label), {})
+            for pair, contact in contacts.items():
+                allowed = theirs.get(pair_key(model, pair), 0.0)
+                if contact.depth > allowed + margin:
+                    found.append(Excess(contact, allowed, base, j.name, j.rest, label, start=True))
+        baseline = _Baseline.of(model, contacts)
+        for value in j.values(config.steps):
+            q = base.copy()
+            q[j.qpos] = value
+            for pair, contact in measure(model, data, q).items():
+                allowed = baseline.allowance(model, pair)
+                if contact.depth > allowed + margin:
+                    found.append(Excess(contact, allowed, q, j.name, float(value), label))
+    return found
+
+
+def sweep(model, config: ValidateConfig, report: AssetReport, reference: StartDepths | None = None) -> None:
+    """Sweep every movable joint in every context; record rest contacts, the worst and failing pairs.
+
+    With a ``reference``, a starting pose whose contact is deeper than the reference's
+    same contact, beyond the tolerance, fails the ``rest`` check. Without one, such
+    contacts (deeper than the tolerance) are listed in ``report.rest_contacts`` only.
+    """
+    import mujoco
+
+    data = mujoco.MjData(model)
     diagonal = report.diagonal
     tol = config.tolerance * diagonal
 
     def body(b: int) -> str:
         return model.body(b).name or "world"
 
+    def penetration(e: Excess) -> Penetration:
+        a, b = _body_pair(model, e.contact.geoms)
+        return Penetration(body(a), body(b), e.new, e.new / diagonal, e.joint, e.value, e.context)
+
+    joints = movable_joints(model)
+    rest = model.qpos0.copy()
+    for j in joints:
+        rest[j.qpos] = j.rest
     report.rest_contacts = {}
-    for pair, d in measure(model, data, rest).items():
+    for pair, c in _measure(config)(model, data, rest).items():
         a, b = _body_pair(model, pair)
         key = f"{body(a)}|{body(b)}"
-        report.rest_contacts[key] = max(report.rest_contacts.get(key, 0.0), d / diagonal)
+        report.rest_contacts[key] = max(report.rest_contacts.get(key, 0.0), c.depth / diagonal)
+    found = excesses(model, config, reference)
+    states = sum(len(_contexts(joints, j, config.states)) for j in joints) * config.steps
+    deepest: dict[tuple[str, str, float], float] = {}
+    for e in found:
+        if not e.start:
+            key = (e.joint, e.context, e.value)
+            deepest[key] = max(deepest.get(key, 0.0), e.new)
+    report.apd = sum(deepest.values()) / max(states, 1) / diagonal if diagonal > 0 else 0.0
     worst: dict[tuple[int, int], Penetration] = {}
+    starts: dict[tuple[int, int], Penetration] = {}
     overall: Penetration | None = None
-    for j in joints:
-        for label, fixed in _contexts(joints, j, config.states):
-            base = rest.copy()
-            for adr, value in fixed.items():
-                base[adr] = value
-            base[j.qpos] = j.rest
-            baseline = _Baseline.of(model, measure(model, data, base))
-            for value in j.values(config.steps):
-                q = base.copy()
-                q[j.qpos] = value
-                for pair, depth in measure(model, data, q).items():
-                    new = depth - baseline.allowance(model, pair)
-                    if new <= 0:
-                        continue
-                    bodies = _body_pair(model, pair)
-                    p = Penetration(body(bodies[0]), body(bodies[1]), new, new / diagonal, j.name, float(value),
-                                    label)
-                    if overall is None or new > overall.depth:
-                        overall = p
-                    if new > tol and (bodies not in worst or new > worst[bodies].depth):
-                        worst[bodies] = p
+    for e in found:
+        p = penetration(e)
+        bodies = _body_pair(model, e.contact.geoms)
+        if e.start:
+            if e.new > tol and (bodies not in starts or p.depth > starts[bodies].depth):
+                starts[bodies] = p
+            continue
+        if overall is None or p.depth > overall.depth:
+            overall = p
+        if e.new > tol and (bodies not in worst or p.depth > worst[bodies].depth):
+            worst[bodies] = p
     report.worst = overall
     report.failures = sorted(worst.values(), key=lambda p: -p.depth)
+    report.start_failures = sorted(starts.values(), key=lambda p: -p.depth)
     if report.failures:
         f = report.failures[0]
         detail = (f"{len(report.failures)} body pair(s) penetrate; worst {f.body_a}|{f.body_b} "
@@ -224,53 +377,155 @@ def sweep(model, config: ValidateConfig, report: AssetReport) -> None:
         worst_text = f"{overall.fraction:.2%}" if overall else "0%"
         detail = f"{len(joints)} joint(s), worst new penetration {worst_text} of diagonal"
     report.checks.append(Check("sweep", not report.failures, detail))
+    if reference is not None:
+        if report.start_failures:
+            f = report.start_failures[0]
+            detail = (f"{len(report.start_failures)} body pair(s) deeper than in the reference; worst "
+                      f"{f.body_a}|{f.body_b} {f.fraction:.2%} of diagonal beyond it ({f.context} of {f.joint})")
+        else:
+            detail = "no pair deeper than in the reference beyond the tolerance"
+        report.checks.append(Check("rest", not report.start_failures, detail))
 
 
-def dynamics(model, config: ValidateConfig, report: AssetReport) -> None:
-    """Drive every joint through its range with a PD force for ``config.dynamics_steps`` steps."""
+def contact_free_limits(model, config: ValidateConfig, reference: StartDepths | None = None
+                        ) -> dict[str, tuple[float, float]]:
+    """Limits trimmed to where contact begins: for every joint whose sweep fails, the widest range
+    about its start (rest clipped into the limits) over which no sweep state of it, in any
+    context, penetrates beyond the tolerance. Joints that pass keep their limits; a continuous
+    joint is left as it is. A failing starting pose cannot be trimmed away and is left for
+    validation to report, and so is a joint with no contact-free values about its start."""
     import mujoco
 
     data = mujoco.MjData(model)
-    joints = _joints(model)
-    for j in joints:
-        data.qpos[j.qpos] = j.rest
-    period = config.dynamics_steps * model.opt.timestep
-    omega = 2 * np.pi * 8 / period  # servo bandwidth well above the sweep frequency
-    problems: list[str] = []
-    span = max([1.0] + [j.upper - j.lower for j in joints])
+    mujoco.mj_kinematics(model, data)
+    tol = config.tolerance * _diagonal(model, data)
+    bad: dict[str, list[float]] = {}
+    for e in excesses(model, config, reference, margin=tol):
+        if not e.start:
+            bad.setdefault(e.joint, []).append(e.value)
+    out = {}
+    for j in movable_joints(model):
+        if j.continuous or j.name not in bad:
+            continue
+        values = j.values(config.steps)
+        failing = np.isin(values, bad[j.name])
+        s = j.start
+        above = values[(values > s) & failing]
+        below = values[(values < s) & failing]
+        ok = values[~failing]
+        upper = ok[(ok >= s) & (ok < above.min())].max(initial=s) if len(above) else j.upper
+        lower = ok[(ok <= s) & (ok > below.max())].min(initial=s) if len(below) else j.lower
+        if upper > lower:  # a range with nothing left to keep is for validation to report
+            out[j.name] = (float(lower), float(upper))
+    return out
+
+
+def _designed_pairs(model, config: ValidateConfig, qpos: np.ndarray) -> set[tuple[int, int]]:
+    """Geom pairs that a sweep from ``qpos`` allows to touch (:class:`_Baseline`): pairs in contact in
+    that state, and pairs of geoms that are both part of their bodies' contact there."""
+    import mujoco
+
+    data = mujoco.MjData(model)
+    contacts = geom_contacts(model, data, qpos)
+    baseline = _Baseline.of(model, contacts)
+    members = sorted({g for pair in contacts for g in pair})
+    return {(a, b) for i, a in enumerate(members) for b in members[i + 1:]
+            if model.geom_bodyid[a] != model.geom_bodyid[b] and baseline.allowance(model, (a, b)) > 0}
+
+
+def dynamics(model, config: ValidateConfig, report: AssetReport) -> None:
+    """Drive each joint from its start towards each limit with a PD force, the others held at their start.
+
+    Each drive lasts ``config.dynamics_steps`` steps; the joint must come within
+    :data:`REACH` of its range of the limit (a part that jams on another part
+    fails, with where it stopped), and the state must stay finite and bounded.
+    Contacts that the rest pose has by design (a hinge barrel in its knuckle, the
+    pairs the sweep allows, see :class:`_Baseline`) are left out of the
+    simulation, and the others push back only past the sweep's tolerance (a negative
+    contact margin), so the drive meets only contacts that the sweep would count.
+    """
+    import mujoco
+
+    data = mujoco.MjData(model)
+    joints = movable_joints(model)
+    steps = config.dynamics_steps
+    period = steps * model.opt.timestep
+    omega = 2 * np.pi * 8 / period  # servo bandwidth well above the drive's own time scale
+    span = max([1.0] + [j.span for j in joints])
     # effective inertia of each dof at qpos0, so one servo bandwidth suits light and heavy parts
     inertia = {j.dof: 1.0 / max(float(model.dof_invweight0[j.dof]), 1e-12) for j in joints}
-    reached = {j.name: (j.rest, j.rest) for j in joints}
-    for step in range(config.dynamics_steps):
-        t = step * model.opt.timestep
-        phase = 0.5 - 0.5 * np.cos(2 * np.pi * t / period)  # 0 -> 1 -> 0
-        data.qfrc_applied[:] = 0.0
+    start, rest = model.qpos0.copy(), model.qpos0.copy()
+    for j in joints:
+        start[j.qpos], rest[j.qpos] = j.start, j.rest
+    designed = _designed_pairs(model, config, rest) | _designed_pairs(model, config, start)
+    contype, conaffinity, bodies = model.geom_contype, model.geom_conaffinity, model.geom_bodyid
+
+    def discard(m, d, g1: int, g2: int) -> int:  # MuJoCo's own filter, less the designed pairs
+        if bodies[g1] == bodies[g2] or not (contype[g1] & conaffinity[g2] or contype[g2] & conaffinity[g1]):
+            return 1
+        return int((min(g1, g2), max(g1, g2)) in designed)
+
+    problems: list[str] = []
+    stops: list[str] = []
+    warnings = dict.fromkeys((mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
+                              mujoco.mjtWarning.mjWARN_BADQVEL), 0)
+    previous, margin = mujoco.get_mjcb_contactfilter(), model.geom_margin.copy()
+    mujoco.set_mjcb_contactfilter(discard if designed else None)
+    model.geom_margin[:] = margin - config.tolerance * report.diagonal
+    try:
         for j in joints:
-            target = phase * 2 * np.pi if j.continuous else j.lower + phase * (j.upper - j.lower)
-            err = target - data.qpos[j.qpos]
-            data.qfrc_applied[j.dof] = inertia[j.dof] * (omega**2 * err - 2 * omega * data.qvel[j.dof])
-        mujoco.mj_step(model, data)
-        for j in joints:
-            reached[j.name] = (min(reached[j.name][0], data.qpos[j.qpos]), max(reached[j.name][1], data.qpos[j.qpos]))
-        if not (np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all()):
-            problems.append(f"NaN in the state at step {step}")
-            break
-        if np.abs(data.qvel).max(initial=0.0) > 1e3 * span / period:
-            problems.append(f"velocity blew up to {np.abs(data.qvel).max():.3g} at step {step}")
-            break
-    for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL):
-        count = int(data.warning[w].number)
-        if count:
-            problems.append(f"{w.name} x{count}")
-    spans = {j.name: 2 * np.pi if j.continuous else max(j.upper - j.lower, 1e-12) for j in joints}
-    coverage = ", ".join(f"{name} {(hi - lo) / spans[name]:.0%}" for name, (lo, hi) in reached.items())
-    detail = "; ".join(problems) if problems else (f"{config.dynamics_steps} steps, finite and bounded; "
-                                                   f"range covered: {coverage or 'no movable joints'}")
+            goals = [("turn", 2 * np.pi)] if j.continuous else [("lower", j.lower), ("upper", j.upper)]
+            for label, goal in goals:
+                mujoco.mj_resetData(model, data)
+                data.qpos[:] = start
+                closest = j.start
+                for step in range(steps):
+                    ramp = 0.5 - 0.5 * np.cos(np.pi * min(1.0, step / (0.6 * steps)))  # 0 -> 1, then held
+                    data.qfrc_applied[:] = 0.0
+                    for o in joints:
+                        target = o.start + ramp * (goal - o.start) if o is j else o.start
+                        err = target - data.qpos[o.qpos]
+                        data.qfrc_applied[o.dof] = inertia[o.dof] * (omega**2 * err - 2 * omega * data.qvel[o.dof])
+                    mujoco.mj_step(model, data)
+                    if not (np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all()):
+                        problems.append(f"NaN in the state at step {step} driving {j.name} to {label}")
+                        break
+                    if np.abs(data.qvel).max(initial=0.0) > 1e3 * span / period:
+                        problems.append(f"velocity blew up to {np.abs(data.qvel).max():.3g} at step {step} "
+                                        f"driving {j.name} to {label}")
+                        break
+                    if abs(data.qpos[j.qpos] - goal) < abs(closest - goal):
+                        closest = float(data.qpos[j.qpos])
+                else:
+                    if abs(closest - goal) > REACH * j.span:
+                        stops.append(f"{j.name} driven to {label} {goal:.4g} stopped at {closest:.4g}")
+                for w in warnings:
+                    warnings[w] += int(data.warning[w].number)
+    finally:
+        mujoco.set_mjcb_contactfilter(previous)
+        model.geom_margin[:] = margin
+    problems.extend(f"{w.name} x{n}" for w, n in warnings.items() if n)
+    problems.extend(stops)
+    drives = sum(1 if j.continuous else 2 for j in joints)
+    detail = "; ".join(problems) if problems else (
+        f"{drives} drive(s) of {steps} steps, each joint within {REACH:.0%} of its range of every limit"
+        if joints else "no movable joints")
     report.checks.append(Check("dynamics", not problems, detail))
 
 
-def validate_asset(folder: Path, config: ValidateConfig | None = None) -> AssetReport:
-    """Run every check on one exported folder (``folder/mobility.urdf``) and report all problems."""
+REACH = 0.05
+"""How close (share of its range) a driven joint must come to the limit it is driven to."""
+
+
+def validate_asset(folder: Path, config: ValidateConfig | None = None,
+                   reference: Path | StartDepths | None = None) -> AssetReport:
+    """Run every check on one exported folder (``folder/mobility.urdf``) and report all problems.
+
+    ``reference`` is the folder of the asset ``folder`` was made from (same links,
+    joints and collision pieces), or its :func:`start_depths`: each sweep's starting
+    pose must then penetrate no deeper than the reference's, beyond the tolerance
+    (the ``rest`` check).
+    """
     import mujoco
 
     config = config or ValidateConfig()
@@ -279,6 +534,9 @@ def validate_asset(folder: Path, config: ValidateConfig | None = None) -> AssetR
     if not urdf.is_file():
         raise ValidationError(f"no {URDF_NAME} to validate", path=folder,
                               fix="give a folder written by 'artiaug convert'")
+    if isinstance(reference, Path | str) and not (Path(reference) / URDF_NAME).is_file():
+        raise ValidationError(f"no {URDF_NAME} in the reference", path=reference,
+                              fix="give the folder of the asset this one was made from")
     start = time.perf_counter()
     report = AssetReport(path=str(folder))
     messages: list[str] = []
@@ -290,13 +548,20 @@ def validate_asset(folder: Path, config: ValidateConfig | None = None) -> AssetR
         except (ValueError, mujoco.FatalError) as exc:
             report.checks.append(Check("load_mujoco", False, str(exc).replace("\n", " ")))
             model = None
+        theirs = reference if isinstance(reference, dict) else None
+        if model is not None and isinstance(reference, Path | str):
+            try:
+                theirs = start_depths(load_mujoco(Path(reference) / URDF_NAME), config)
+            except (ValueError, mujoco.FatalError) as exc:
+                raise ValidationError(f"the reference does not load in MuJoCo ({exc})", path=reference,
+                                      fix="validate the reference on its own first") from exc
         if model is not None:
             report.checks.append(Check("load_mujoco", True, f"{model.nbody} bodies, {model.njnt} joints, "
                                                              f"{model.ngeom} geoms"))
             data = mujoco.MjData(model)
             mujoco.mj_kinematics(model, data)
             report.diagonal = _diagonal(model, data)
-            sweep(model, config, report)
+            sweep(model, config, report, theirs)
             dynamics(model, config, report)
     finally:
         mujoco.set_mju_user_warning(previous)

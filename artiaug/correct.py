@@ -1,0 +1,295 @@
+"""Physics-aware correction: a sample's parameters moved until its parts stop passing through each other.
+
+A sample of every mode is a deformation linear in a parameter vector θ (P,):
+the global code of ``synchronized`` sampling, the per-piece codes of
+``independent`` sampling, the per-link scale factors (less one) of ``scaling``.
+So are its collision pieces and its joint pivots at rest, and, for a fixed
+joint state, their posed positions (rotations do not depend on θ; pivots and
+vertices move linearly). Correction works in that space, so a corrected sample
+stays in the family it was drawn from and keeps its textures, topology and
+joint attachment.
+
+**The energy.** The sample's pieces are compiled into an in-memory MuJoCo model
+(:mod:`artiaug.validate.memory`) and swept exactly as ``validate`` sweeps the
+exported folder (:func:`artiaug.validate.run.excesses`): every joint through
+its range in ``steps`` states, the other joints at rest, at each limit and at
+the category's extra states; each contact is measured against its sweep's
+starting pose, and each starting pose against the reference's. E(θ) is the
+sum of squared excesses beyond ``margin`` times the tolerance. MuJoCo's
+convex-convex depth is the exact penetration depth d = max_{x∈A} n·x − min_{y∈B} n·y
+along its contact normal n, whose derivative (envelope theorem) is
+n·(∂x*/∂θ − ∂y*/∂θ) at the two support points. Since posed positions are
+affine in θ, these derivatives are exact (see :class:`Kinematics`).
+
+**The steps.** Gauss-Newton on E, damped towards the smallest change of θ,
+with a step halved until E decreases; it stops when no contact exceeds the
+margin, after ``steps`` iterations, or when no step lowers E. Where that leaves
+contacts (the code space has a few dimensions, and a deformation far out may
+have no clear shape nearby), the sample retreats along the segment from θ to
+θ = 0, which is the reference itself and clear by construction: bisection
+finds the largest share s of θ that is clear, so the sample keeps as much of
+its deformation as the physics allows.
+
+Pure computation besides the MuJoCo collision queries; object frame, metres.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from artiaug.compose import Layout, attach, compose
+from artiaug.validate import ValidateConfig
+from artiaug.validate.memory import PieceModel, piece_model
+from artiaug.validate.run import Excess, StartDepths, excesses, start_depths
+
+Displace = Callable[[np.ndarray], list[np.ndarray]]
+"""θ (P,) -> per part (N_p, 3) displacements of :class:`~artiaug.compose.Layout` points, metres; linear."""
+
+
+@dataclass(frozen=True)
+class CorrectConfig:
+    """Settings of the correction.
+
+    Attributes:
+        enabled: correct samples that fail validation (off: keep the first draw as it is).
+        steps: Gauss-Newton iterations at most (the paper takes 10 gradient steps at test time).
+        margin: the aim, as a share of the validation tolerance: every excess below
+            ``margin`` x tolerance, so the exported sample passes with room to spare.
+        retreat: where the steps leave contacts, scale θ towards 0 (the reference) by bisection,
+            ``retreat`` halvings at most (0: never).
+        damping: weight of the change of θ against the squared excesses, relative to the
+            mean squared gradient (small: the steps are Gauss-Newton steps).
+    """
+
+    enabled: bool = True
+    steps: int = 10
+    margin: float = 0.5
+    damping: float = 1e-3
+    retreat: int = 8
+
+    def __post_init__(self) -> None:
+        from artiaug.errors import ArtiaugError
+
+        if self.steps < 0 or not 0.0 <= self.margin < 1.0 or self.damping < 0 or self.retreat < 0:
+            raise ArtiaugError(f"correction steps {self.steps}, margin {self.margin}, damping {self.damping}",
+                               element="[correct]",
+                               fix="use steps >= 0, 0 <= margin < 1, damping >= 0 and retreat >= 0")
+
+
+@dataclass
+class Kinematics:
+    """How the collision pieces and the part frames of a layout move with θ.
+
+    Attributes:
+        pieces: per piece (V_m, 3) raw vertices at θ = 0 (the reference's), object frame, metres.
+        piece_responses: per piece (P, V_m, 3) displacement per unit of each parameter.
+        origins: (n_parts, 3) origin of each part's top frame at θ = 0.
+        origin_responses: (n_parts, P, 3); zero for the root part, whose frame is the object frame.
+        piece_part: (M,) part of each piece.
+        parent: (n_parts,) parent part (-1 for the root).
+        rotations: (n_parts, 3, 3) rest rotation of each part's top frame.
+    """
+
+    pieces: list[np.ndarray]
+    piece_responses: list[np.ndarray]
+    origins: np.ndarray
+    origin_responses: np.ndarray
+    piece_part: np.ndarray
+    parent: np.ndarray
+    rotations: np.ndarray
+
+    @classmethod
+    def of(cls, lay: Layout, displace: Displace, params: int) -> Kinematics:
+        """The kinematics of ``lay`` under ``displace``, for ``params`` parameters."""
+        n = len(lay.parts)
+        responses = [attach(lay, displace(np.eye(params)[k])) for k in range(params)]
+        pieces, piece_responses = [np.zeros((0, 3))] * len(lay.pieces), [np.zeros((params, 0, 3))] * len(lay.pieces)
+        piece_part = np.zeros(len(lay.pieces), dtype=np.int64)
+        origins, origin_responses = np.zeros((n, 3)), np.zeros((n, params, 3))
+        parent = np.full(n, -1, dtype=np.int64)
+        rotations = np.stack([lay.frames[pp.part.top][:3, :3] for pp in lay.parts])
+        for p, pp in enumerate(lay.parts):
+            for c in pp.part.children:
+                parent[c] = p
+            for m, rows in pp.piece_rows.items():
+                pieces[m] = pp.points[rows]
+                piece_responses[m] = np.stack([r[p][rows] for r in responses]) if params else piece_responses[m]
+                piece_part[m] = p
+            if pp.part.joint is not None:
+                row = pp.origin_rows[pp.part.top]
+                origins[p] = pp.points[row]
+                origin_responses[p] = [r[p][row] for r in responses]
+        return cls(pieces, piece_responses, origins, origin_responses, piece_part, parent, rotations)
+
+    @property
+    def params(self) -> int:
+        return self.origin_responses.shape[1]
+
+    def piece(self, m: int, theta: np.ndarray) -> np.ndarray:
+        """(V_m, 3) raw vertices of piece ``m`` at rest for ``theta``."""
+        return self.pieces[m] + np.einsum("p,pvd->vd", theta, self.piece_responses[m])
+
+    def origin(self, p: int, theta: np.ndarray) -> np.ndarray:
+        return self.origins[p] + theta @ self.origin_responses[p]
+
+
+def _part_bodies(pm: PieceModel, lay: Layout) -> list[int]:
+    """The MuJoCo body of each part of ``lay``: the world body for the root, else the body named after its top."""
+    return [0 if pp.part.joint is None else int(pm.model.body(pp.part.top).id) for pp in lay.parts]
+
+
+def depth_gradients(pm: PieceModel, lay: Layout, kin: Kinematics, theta: np.ndarray,
+                    found: list[Excess]) -> np.ndarray:
+    """(E, P) derivative of each excess's depth with respect to θ, at ``theta``.
+
+    For contact normal n from piece a to piece b, the depth is max_{x∈A} n·x − min_{y∈B} n·y
+    over the posed vertices; a posed vertex of part c is x = A_c (v − o_c) + t_c with A_c
+    the part's rotation from rest and t_c its frame origin in the state, so
+    ∂x/∂θ = A_c (∂v/∂θ − ∂o_c/∂θ) + ∂t_c/∂θ, with ∂t_c/∂θ = ∂t_p/∂θ + A_p (∂o_c/∂θ − ∂o_p/∂θ)
+    down the part tree (p the parent part).
+    """
+    import mujoco
+
+    model = pm.model
+    data = mujoco.MjData(model)
+    bodies = _part_bodies(pm, lay)
+    out = np.zeros((len(found), kin.params))
+    for i, e in enumerate(found):
+        data.qpos[:] = e.qpos
+        mujoco.mj_kinematics(model, data)
+        turn: dict[int, np.ndarray] = {}
+        for p in range(len(kin.parent)):
+            b = bodies[p]
+            turn[p] = data.xmat[b].reshape(3, 3) @ kin.rotations[p].T
+        dt: dict[int, np.ndarray] = {0: np.zeros((kin.params, 3))}
+        for p in range(1, len(kin.parent)):  # parents come before children
+            q = int(kin.parent[p])
+            dt[p] = dt[q] + (kin.origin_responses[p] - kin.origin_responses[q]) @ turn[q].T
+        grad = np.zeros(kin.params)
+        for side, g in ((1.0, e.contact.geoms[0]), (-1.0, e.contact.geoms[1])):
+            m = int(pm.geom_piece[g])
+            p = int(kin.piece_part[m])
+            posed = (kin.piece(m, theta) - kin.origin(p, theta)) @ turn[p].T + data.xpos[bodies[p]]
+            k = int(np.argmax(side * posed @ e.contact.normal))
+            jac = (kin.piece_responses[m][:, k] - kin.origin_responses[p]) @ turn[p].T + dt[p]
+            grad += side * jac @ e.contact.normal
+        out[i] = grad
+    return out
+
+
+@dataclass
+class Correction:
+    """What correcting one sample did.
+
+    Attributes:
+        params: (P,) the corrected parameters.
+        iterations: Gauss-Newton steps taken.
+        energy: E(θ) before and after, m^2 (sum of squared excesses beyond the margin).
+        excess: the deepest excess beyond the allowance before and after, as a share of the diagonal.
+        clear: True if no contact exceeds the margin afterwards.
+        scale: the share of the stepped θ kept by the retreat towards the reference (1: none).
+        seconds: wall time.
+    """
+
+    params: np.ndarray
+    iterations: int = 0
+    energy: tuple[float, float] = (0.0, 0.0)
+    excess: tuple[float, float] = (0.0, 0.0)
+    clear: bool = False
+    scale: float = 1.0
+    seconds: float = 0.0
+    history: list[float] = field(default_factory=list)
+
+
+@dataclass
+class Corrector:
+    """Corrects the samples of one reference layout (see the module docstring).
+
+    Attributes:
+        lay: the reference layout; ``displace`` the sample family; ``kinematics`` its kinematics.
+        admissible: whether a θ may be taken (the family's own check, such as no flipped triangle).
+        validate: the sweep settings (the same as validation's).
+        thickness: the pieces' minimum thickness, metres.
+        reference: the starting-pose contacts of the reference itself (θ = 0).
+    """
+
+    lay: Layout
+    displace: Displace
+    kinematics: Kinematics
+    validate: ValidateConfig
+    thickness: float
+    config: CorrectConfig
+    reference: StartDepths
+    admissible: Callable[[np.ndarray], bool] = lambda theta: True
+
+    @classmethod
+    def build(cls, lay: Layout, displace: Displace, params: int, validate: ValidateConfig, thickness: float,
+              config: CorrectConfig | None = None, reference: StartDepths | None = None,
+              admissible: Callable[[np.ndarray], bool] | None = None) -> Corrector:
+        """The corrector of ``lay``'s samples; ``reference`` defaults to the starting-pose contacts of
+        ``lay`` undeformed."""
+        if reference is None:
+            zero = [np.zeros_like(pp.points) for pp in lay.parts]
+            reference = start_depths(piece_model(*compose(lay, zero, thickness, visuals=False),
+                                                 lay.piece_link).model, validate)
+        return cls(lay, displace, Kinematics.of(lay, displace, params), validate, thickness,
+                   config or CorrectConfig(), reference, admissible or (lambda theta: True))
+
+    def _evaluate(self, theta: np.ndarray, limits: dict[str, tuple[float, float]], target: float
+                  ) -> tuple[PieceModel, list[Excess], float]:
+        asset, pieces = compose(self.lay, self.displace(theta), self.thickness, limits=limits, visuals=False)
+        pm = piece_model(asset, pieces, self.lay.piece_link)
+        found = excesses(pm.model, self.validate, self.reference, margin=target)
+        return pm, found, float(sum((e.new - target) ** 2 for e in found))
+
+    def correct(self, theta: np.ndarray, limits: dict[str, tuple[float, float]]) -> Correction:
+        """Move ``theta`` (P,) until no contact of the sample with these joint ``limits`` (every movable
+        joint, radians or metres) exceeds its allowance by more than the margin."""
+        start = time.perf_counter()
+        diagonal = self.lay.asset.bbox_diagonal()
+        target = self.config.margin * self.validate.tolerance * diagonal
+        theta = np.asarray(theta, np.float64).copy()
+        pm, found, energy = self._evaluate(theta, limits, target)
+        before = (energy, max((e.new for e in found), default=0.0) / diagonal)
+        history = [energy]
+        steps = 0
+        while found and steps < self.config.steps:
+            grads = depth_gradients(pm, self.lay, self.kinematics, theta, found)
+            residual = np.array([e.new - target for e in found])
+            mu = self.config.damping * max(float((grads**2).sum()) / max(grads.shape[1], 1), 1e-30)
+            step = -np.linalg.solve(grads.T @ grads + mu * np.eye(grads.shape[1]), grads.T @ residual)
+            for _ in range(6):  # halve until the energy falls
+                trial = theta + step
+                if self.admissible(trial):
+                    t_pm, t_found, t_energy = self._evaluate(trial, limits, target)
+                    if t_energy < energy:
+                        break
+                step = step / 2
+            else:
+                break
+            theta, pm, found, energy = trial, t_pm, t_found, t_energy
+            history.append(energy)
+            steps += 1
+        scale = 1.0
+        if found and self.config.retreat:
+            kept, lo, hi = np.zeros_like(theta), 0.0, 1.0
+            _, at_zero, _ = self._evaluate(kept, limits, target)
+            floor = max((e.new - target for e in at_zero), default=0.0)  # the reference's own excess, if any
+            for _ in range(self.config.retreat):
+                mid = 0.5 * (lo + hi)
+                t_pm, t_found, t_energy = self._evaluate(mid * theta, limits, target)
+                if max((e.new - target for e in t_found), default=0.0) <= floor and self.admissible(mid * theta):
+                    lo, pm, found, energy = mid, t_pm, t_found, t_energy
+                else:
+                    hi = mid
+            if lo == 0.0:
+                pm, found, energy = None, at_zero, float(sum((e.new - target) ** 2 for e in at_zero))
+            theta, scale = lo * theta, lo
+            history.append(energy)
+        after = (energy, max((e.new for e in found), default=0.0) / diagonal)
+        return Correction(theta, steps, (before[0], after[0]), (before[1], after[1]), not found, scale,
+                          time.perf_counter() - start, history)

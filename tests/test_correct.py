@@ -1,0 +1,92 @@
+"""Physics-aware correction on a lid that swings into a post: exact depth gradients, a cleared sweep."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from artiaug.compose import compose, layout, scaling_displacements
+from artiaug.correct import CorrectConfig, Corrector, Kinematics, depth_gradients
+from artiaug.io.dataset import load_object
+from artiaug.simready import convex_hull
+from artiaug.validate import ValidateConfig
+from artiaug.validate.memory import piece_model
+from artiaug.validate.run import excesses, geom_contacts
+from tests.conftest import HINGE_URDF, write_hinge
+
+CONFIG = ValidateConfig(pybullet=False)
+POST = ('<visual name="post-3"><origin xyz="0.01 0.125 0.09"/><geometry>'
+        '<mesh filename="textured_objs/box.obj" scale="0.02 0.08 0.02"/></geometry></visual>')
+"""A post that the lid's far end runs into near the top edge: the lid clears it a fifth narrower."""
+
+
+@pytest.fixture(scope="module")
+def post(tmp_path_factory: pytest.TempPathFactory):
+    """The hinge with :data:`POST` in the lid's sweep, one convex piece per visual, and a family that
+    scales each link along each axis (θ: the six scale factors less one)."""
+    urdf = HINGE_URDF.replace('<link name="body">\n', '<link name="body">\n    ' + POST + "\n")
+    asset = load_object(write_hinge(tmp_path_factory.mktemp("post") / "post", urdf))
+    pieces, owner = [], []
+    for name, link in asset.links.items():
+        for visual in link.visuals:
+            pieces.append(convex_hull(visual.mesh.vertices, 1e-3))
+            owner.append(name)
+    lay = layout(asset, pieces, owner)
+    names = [n for n in asset.links if asset.links[n].visuals]
+
+    def displace(theta: np.ndarray) -> list[np.ndarray]:
+        return scaling_displacements(lay, {n: 1.0 + theta[3 * i:3 * i + 3] for i, n in enumerate(names)})
+
+    return lay, displace, 3 * len(names)
+
+
+def _model(lay, displace, theta):
+    asset, pieces = compose(lay, displace(theta), 1e-3, visuals=False)
+    return piece_model(asset, pieces, lay.piece_link)
+
+
+def test_depth_gradients_match_finite_differences(post):
+    lay, displace, params = post
+    theta = np.zeros(params)
+    pm = _model(lay, displace, theta)
+    found = excesses(pm.model, CONFIG)
+    assert found, "the lid must swing into the post"
+    deepest = max(found, key=lambda e: e.contact.depth)
+    [grad] = depth_gradients(pm, lay, Kinematics.of(lay, displace, params), theta, [deepest])
+    assert np.abs(grad).max() > 0
+    h = 1e-5
+    for k in range(params):
+        depths = []
+        for sign in (1.0, -1.0):
+            moved = _model(lay, displace, theta + sign * h * np.eye(params)[k])
+            data = __import__("mujoco").MjData(moved.model)
+            depths.append(geom_contacts(moved.model, data, deepest.qpos)[deepest.contact.geoms].depth)
+        numeric = (depths[0] - depths[1]) / (2 * h)
+        assert grad[k] == pytest.approx(numeric, rel=0.05, abs=1e-4 * np.abs(grad).max()), k
+
+
+def test_correction_clears_the_sweep_by_moving_the_parameters_only(post, tmp_path: Path):
+    lay, displace, params = post
+    corrector = Corrector.build(lay, displace, params, CONFIG, 1e-3, CorrectConfig(steps=20),
+                                admissible=lambda theta: bool(np.all(theta > -0.5)))  # no link below half size
+    limits = {"hinge": (-1.5, 0.0)}
+    result = corrector.correct(np.zeros(params), limits)
+    assert result.excess[0] > CONFIG.tolerance  # the post is deep in the lid's way at first
+    assert result.clear and result.iterations > 0
+    assert result.energy[1] == 0.0 < result.energy[0]
+    assert np.all(result.params > -0.5)
+    assert all(b < a for a, b in zip(result.history, result.history[1:], strict=False))  # every step lowers E
+    # the exported sample of the corrected parameters passes the sweep with the post still there
+    asset, pieces = compose(lay, displace(result.params), 1e-3, limits=limits)
+    pm = piece_model(asset, pieces, lay.piece_link)
+    diagonal = lay.asset.bbox_diagonal()
+    assert not [e for e in excesses(pm.model, CONFIG) if e.new > CONFIG.tolerance * diagonal]
+    assert len(asset.links["body"].visuals) == 2
+
+
+def test_a_sample_already_clear_is_left_as_it_is(post):
+    lay, displace, params = post
+    corrector = Corrector.build(lay, displace, params, CONFIG, 1e-3)
+    result = corrector.correct(np.zeros(params), {"hinge": (-0.05, 0.0)})  # stops short of the post
+    assert result.clear and result.iterations == 0
+    assert np.array_equal(result.params, np.zeros(params))
