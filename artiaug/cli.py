@@ -206,19 +206,25 @@ def validate(
                                               "'artiaug[sapien]').")] = False,
     contacts: Annotated[str, typer.Option(help="geoms (every pair of collision meshes) or bodies (deepest "
                                                "contact per body pair).")] = "geoms",
+    reference: Annotated[Path | None, typer.Option(help="The asset these were made from (same links, joints and "
+                                                        "collision pieces): each sweep's starting pose may be no "
+                                                        "deeper than the reference's.")] = None,
 ) -> None:
-    """Load in MuJoCo and PyBullet (and SAPIEN), sweep every joint, check penetration and dynamics."""
+    """Load in MuJoCo and PyBullet (and SAPIEN), sweep every joint, check penetration and dynamics.
+
+    Without --reference, penetration already there at rest is listed (the 'at rest' column), not failed.
+    """
     config = ValidateConfig(steps=steps, tolerance=tolerance, pybullet=pybullet, sapien=sapien, contacts=contacts)
     with _progress("validate", len(asset_dirs)) as step:
-        reports = pipeline.validate(asset_dirs, config, progress=step)
+        reports = pipeline.validate(asset_dirs, config, progress=step, reference=reference)
     table = Table(title=f"{sum(r.passed for r in reports)}/{len(reports)} assets pass")
-    for col in ("asset", "result", "worst new penetration", "at rest", "detail"):
+    for col in ("asset", "result", "worst new penetration", "at rest", "APD x10^2", "detail"):
         table.add_column(col)
     for r in reports:
         worst = f"{r.worst.fraction:.2%} {r.worst.body_a}|{r.worst.body_b}" if r.worst else "-"
         rest = ", ".join(f"{k} {v:.1%}" for k, v in r.rest_contacts.items() if v > tolerance) or "-"
         table.add_row(Path(r.path).name, "[green]pass[/]" if r.passed else "[red]FAIL[/]", worst, rest,
-                      "" if r.passed else r.summary())
+                      f"{100 * r.apd:.3f}", "" if r.passed else r.summary())
     console.print(table)
     if report:
         write_json(report, {"config": config, "passed": sum(r.passed for r in reports), "total": len(reports),
@@ -406,8 +412,11 @@ def sample(
     mode: Annotated[str, typer.Option(help="synchronized, independent (per-piece codes) or scaling (baseline).")]
     = "synchronized",
     settings: SettingsOption = None,
+    correct: Annotated[bool | None, typer.Option(help="Correct samples whose parts pass through each other "
+                                                      "(default: settings, on).")] = None,
 ) -> None:
-    """Draw codes, deform every reference, export and validate each sample (failures go to rejected/)."""
+    """Draw codes, deform every reference, export and validate each sample, correct those whose parts pass
+    through each other, and draw again for rejected ones up to the attempt cap (failures go to rejected/)."""
     from artiaug.generate import REPORT_FILE
     from artiaug.generate import sample as run
     from artiaug.io.workfolder import read_json
@@ -415,13 +424,49 @@ def sample(
 
     work = _work(work, category)
     ingested = pipeline.read_ingest(work)
-    resolved = load_settings(ingested["category"], settings, per_shape=per_shape, seed=seed)
+    resolved = _with_correction(load_settings(ingested["category"], settings, per_shape=per_shape, seed=seed),
+                                correct)
     members = _members(work) if mode == "scaling" else read_json(work / "sync.json")["members"]
     folders = {r["object_id"]: Path(r["folder"]) for r in ingested["objects"]}
     out = out or Path("out") / ingested["category"]
     with _progress("sample", len(members) * resolved.per_shape) as step:
         records = run(work, {m: folders[m] for m in members}, out, resolved, mode, progress=step)
     write_json(out / REPORT_FILE, {"settings": resolved, **read_json(out / REPORT_FILE)})
+    _sample_table(f"{sum(r.passed for r in records)} samples accepted of {len(records)} attempts", records)
+    console.print(f"wrote {out / REPORT_FILE}")
+
+
+def _with_correction(settings: Any, correct: bool | None) -> Any:
+    """``settings`` with correction switched on or off where the command line says so."""
+    from dataclasses import replace
+
+    return settings if correct is None else replace(settings, correct=replace(settings.correct, enabled=correct))
+
+
+@app.command()
+@_command
+def correct(
+    out: Annotated[Path, typer.Argument(help="Output folder of an earlier 'artiaug sample' run.")],
+    work: WorkOption = None,
+    category: CategoryOption = None,
+    mode: Annotated[str, typer.Option(help="The mode the samples were drawn in.")] = "synchronized",
+    settings: SettingsOption = None,
+) -> None:
+    """Correct the rejected samples of a sample run (one made with --no-correct, say): each is drawn again from
+    its seed and moved, in its own code space, until its parts stop passing through each other."""
+    from artiaug.generate import REPORT_FILE, correct_samples
+    from artiaug.io.workfolder import read_json
+    from artiaug.settings import load_settings
+
+    work = _work(work, category)
+    ingested = pipeline.read_ingest(work)
+    report = read_json(out / REPORT_FILE) if (out / REPORT_FILE).is_file() else {}
+    resolved = _with_correction(load_settings(ingested["category"], settings,
+                                              seed=report.get("settings", {}).get("seed")), True)
+    folders = {r["object_id"]: Path(r["folder"]) for r in ingested["objects"]}
+    todo = sum(not r["passed"] for r in report.get("samples", []))
+    with _progress("correct", todo) as step:
+        records = correct_samples(work, folders, out, resolved, mode, progress=step)
     _sample_table(f"{sum(r.passed for r in records)} samples accepted of {len(records)} attempts", records)
     console.print(f"wrote {out / REPORT_FILE}")
 
@@ -440,13 +485,17 @@ def augment(
     settings: SettingsOption = None,
     device: DeviceOption = "auto",
     force: Annotated[bool, typer.Option(help="Replace an output folder made with other settings.")] = False,
+    correct: Annotated[bool | None, typer.Option(help="Correct samples whose parts pass through each other "
+                                                      "(default: settings, on).")] = None,
 ) -> None:
-    """All stages: ingest, decompose, train, sync, sample (validated), contact sheets, report."""
-    from artiaug.generate import REPORT_FILE
+    """All stages: ingest, decompose, train, sync, sample (validated and corrected), contact sheets, report."""
+    from artiaug.generate import REPORT_FILE, SampleRecord
     from artiaug.generate import augment as run
+    from artiaug.io.workfolder import read_json
     from artiaug.settings import load_settings
 
-    resolved = load_settings(category, settings, shots=shots, per_shape=per_shape, seed=seed)
+    resolved = _with_correction(load_settings(category, settings, shots=shots, per_shape=per_shape, seed=seed),
+                                correct)
     out = out or Path("out") / category
     with _stages() as start:
         bar: list[Callable[[str], None]] = []
@@ -458,15 +507,16 @@ def augment(
 
         summary = run(data, category, out, resolved, work=work, device=device, force=force, stages=start,
                       epochs=epochs)
-    table = Table(title=f"{category}: {summary.passed} of {summary.attempted} samples pass "
-                        f"({summary.rejected} rejected)")
+    table = Table(title=f"{category}: stages")
     for col in ("stage", "seconds"):
         table.add_column(col)
     for stage, seconds in summary.stage_seconds.items():
         table.add_row(stage, f"{seconds:.1f}")
     console.print(table)
-    if summary.reasons:
-        console.print("rejected by: " + ", ".join(f"{k} {v}" for k, v in summary.reasons.items()))
+    records = [SampleRecord(**r) for r in read_json(out / REPORT_FILE)["samples"]]
+    _sample_table(f"{category}: {summary.passed} samples accepted of {summary.attempted} attempts "
+                  f"({summary.first_try} first try, {summary.corrected} corrected, {summary.trimmed} trimmed)",
+                  records)
     console.print(f"shots {', '.join(summary.shots)}; samples in {out}, contact sheets in {out / 'contact_sheets'}; "
                   f"wrote {out / REPORT_FILE}")
 

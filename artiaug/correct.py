@@ -26,9 +26,11 @@ with a step halved until E decreases; it stops when no contact exceeds the
 margin, after ``steps`` iterations, or when no step lowers E. Where that leaves
 contacts (the code space has a few dimensions, and a deformation far out may
 have no clear shape nearby), the sample retreats along the segment from θ to
-θ = 0, which is the reference itself and clear by construction: bisection
-finds the largest share s of θ that is clear, so the sample keeps as much of
-its deformation as the physics allows.
+θ = 0, which is the reference itself, its joint ranges going back to the
+reference's with it: bisection finds a share s of θ whose deepest excess is
+within the margin, or no deeper than halfway from the reference's own (which
+validation passes) to the tolerance, the largest it can tell apart, so the
+sample keeps as much of its deformation as the physics allows.
 
 Pure computation besides the MuJoCo collision queries; object frame, metres.
 """
@@ -186,7 +188,7 @@ class Correction:
     """What correcting one sample did.
 
     Attributes:
-        params: (P,) the corrected parameters.
+        params: (P,) the corrected parameters; ``limits`` the joint limits that go with them.
         iterations: Gauss-Newton steps taken.
         energy: E(θ) before and after, m^2 (sum of squared excesses beyond the margin).
         excess: the deepest excess beyond the allowance before and after, as a share of the diagonal.
@@ -196,6 +198,7 @@ class Correction:
     """
 
     params: np.ndarray
+    limits: dict[str, tuple[float, float]] = field(default_factory=dict)
     iterations: int = 0
     energy: tuple[float, float] = (0.0, 0.0)
     excess: tuple[float, float] = (0.0, 0.0)
@@ -247,8 +250,9 @@ class Corrector:
         return pm, found, float(sum((e.new - target) ** 2 for e in found))
 
     def correct(self, theta: np.ndarray, limits: dict[str, tuple[float, float]]) -> Correction:
-        """Move ``theta`` (P,) until no contact of the sample with these joint ``limits`` (every movable
-        joint, radians or metres) exceeds its allowance by more than the margin."""
+        """Move ``theta`` (P,) until no contact of the sample with these joint ``limits`` (every limited
+        joint, radians or metres) exceeds its allowance by more than the margin; a retreat takes the
+        limits back towards the reference's with the shape."""
         start = time.perf_counter()
         diagonal = self.lay.asset.bbox_diagonal()
         target = self.config.margin * self.validate.tolerance * diagonal
@@ -276,20 +280,29 @@ class Corrector:
             steps += 1
         scale = 1.0
         if found and self.config.retreat:
-            kept, lo, hi = np.zeros_like(theta), 0.0, 1.0
-            _, at_zero, _ = self._evaluate(kept, limits, target)
-            floor = max((e.new - target for e in at_zero), default=0.0)  # the reference's own excess, if any
+            own = {j.name: (j.lower, j.upper) for j in self.lay.asset.joints if j.name in limits}
+
+            def blend(share: float) -> dict[str, tuple[float, float]]:
+                return {n: (o[0] + share * (limits[n][0] - o[0]), o[1] + share * (limits[n][1] - o[1]))
+                        for n, o in own.items()}
+
+            _, at_zero, _ = self._evaluate(np.zeros_like(theta), own, target)
+            tolerance = self.validate.tolerance * diagonal
+            floor = max((e.new for e in at_zero), default=target)  # the reference's own, below the tolerance
+            floor = max(target, 0.5 * (floor + tolerance)) if floor < tolerance else target
+            lo, hi = 0.0, 1.0
             for _ in range(self.config.retreat):
                 mid = 0.5 * (lo + hi)
-                t_pm, t_found, t_energy = self._evaluate(mid * theta, limits, target)
-                if max((e.new - target for e in t_found), default=0.0) <= floor and self.admissible(mid * theta):
-                    lo, pm, found, energy = mid, t_pm, t_found, t_energy
+                t_pm, t_found, t_energy = self._evaluate(mid * theta, blend(mid), target)
+                if max((e.new for e in t_found), default=0.0) <= floor and self.admissible(mid * theta):
+                    lo = mid
+                    best = (t_pm, t_found, t_energy)
                 else:
                     hi = mid
-            if lo == 0.0:
-                pm, found, energy = None, at_zero, float(sum((e.new - target) ** 2 for e in at_zero))
-            theta, scale = lo * theta, lo
-            history.append(energy)
+            if lo > 0.0:
+                pm, found, energy = best
+                theta, scale, limits = lo * theta, lo, blend(lo)
+                history.append(energy)
         after = (energy, max((e.new for e in found), default=0.0) / diagonal)
-        return Correction(theta, steps, (before[0], after[0]), (before[1], after[1]), not found, scale,
-                          time.perf_counter() - start, history)
+        return Correction(theta, dict(limits), steps, (before[0], after[0]), (before[1], after[1]), not found,
+                          scale, time.perf_counter() - start, history)

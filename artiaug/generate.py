@@ -307,7 +307,8 @@ class SampleRecord:
         corrected: correction ran; ``correction`` its record (iterations, excess before and after as a
             share of the diagonal, Chamfer distance between the sample before and after, as a share
             of the diagonal, seconds).
-        trimmed: joint -> share of its range kept, for joints trimmed to where contact begins.
+        trimmed: joint -> share of its drawn range given up, for joints trimmed to where contact begins.
+        range_kept: joint -> the width of its final range over the reference's (trimmed) range.
         apd: the accepted (or last) version's average penetration depth over the sweep, as a share
             of the diagonal (see :attr:`artiaug.validate.AssetReport.apd`).
         redraws: codes drawn again because they inverted a piece; ``shrink`` the factor (1: none)
@@ -328,6 +329,7 @@ class SampleRecord:
     corrected: bool
     correction: dict
     trimmed: dict[str, float]
+    range_kept: dict[str, float]
     apd: float
     seconds_compose: float
     seconds_export: float
@@ -651,7 +653,7 @@ def attempt(ref: _Reference, index: int, name: str, out: Path, settings: Setting
                       "excess_after": fixed.excess[1], "chamfer": 0.0, "seconds": fixed.seconds}
         if not np.array_equal(fixed.params, drawn.params) and not gen.inverted(displacements):
             t = time.perf_counter()
-            corrected, pieces = compose(lay, displacements, ref.thickness, name=label, limits=limits)
+            corrected, pieces = compose(lay, displacements, ref.thickness, name=label, limits=fixed.limits)
             corrected.meta = asset.meta
             correction["chamfer"] = _chamfer(asset, corrected)
             asset = corrected
@@ -665,10 +667,17 @@ def attempt(ref: _Reference, index: int, name: str, out: Path, settings: Setting
     final = place(out, name, staged, outcome)
     apd = outcome.report.apd if outcome.report is not None else float("nan")
     limits = {j.name: (j.lower, j.upper) for j in asset.joints if j.limited and j.name in own}
+    trimmed = {n: r["given_up"] for n, r in trim_record(drawn_asset, asset).items()}
     return SampleRecord(name, lay.asset.object_id, mode, index, outcome.passed, first.passed,
                         "" if outcome.passed else outcome.reason, outcome.failed, first.failed, redraws, shrink,
-                        bool(correction), correction, range_kept(lay.asset, limits), apd, composed, seconds[0],
-                        seconds[1], seconds[2], str(final))
+                        bool(correction), correction, trimmed, range_kept(lay.asset, limits), apd, composed,
+                        seconds[0], seconds[1], seconds[2], str(final))
+
+
+def piece_thickness(settings: Settings, reference: Asset) -> float:
+    """Metres: the least thickness of a sample's collision pieces, the decomposition's own (a share of the
+    reference's bounding-box diagonal), so a sample's pieces are as thick as its reference's."""
+    return settings.decompose.min_thickness * reference.bbox_diagonal()
 
 
 def sample_name(ref_id: str, mode: str, index: int) -> str:
@@ -703,7 +712,7 @@ def sample(work: Path, references: dict[str, Path], out: Path, settings: Setting
     for ref_id, folder in references.items():
         lay = reference_layout(work, ref_id, folder)
         reference = read_reference(work, ref_id) if mode != "scaling" else None
-        thickness = settings.decompose.min_thickness * lay.asset.bbox_diagonal()
+        thickness = piece_thickness(settings, lay.asset)
         state: _Reference | None = None
         accepted = index = 0
         while accepted < settings.per_shape and index < cap:
@@ -730,13 +739,44 @@ def sample(work: Path, references: dict[str, Path], out: Path, settings: Setting
     return records
 
 
+def correct_samples(work: Path, references: dict[str, Path], out: Path, settings: Settings,
+                    mode: str = "synchronized", progress: Progress | None = None) -> list[SampleRecord]:
+    """Correct the rejected samples of an earlier ``sample`` run in ``out`` (one made with correction
+    off, or with other correction settings): each is drawn again from its seed, reference and attempt
+    index and goes through :func:`attempt` with ``settings.correct``; the report is rewritten."""
+    out = Path(out)
+    if not (out / REPORT_FILE).is_file():
+        raise ArtiaugError(f"no {REPORT_FILE} of a sample run", path=out, fix="run 'artiaug sample' first")
+    report = read_json(out / REPORT_FILE)
+    records = [SampleRecord(**r) for r in report.get("samples", [])]
+    states: dict[str, _Reference] = {}
+    for i, record in enumerate(records):
+        if record.passed or record.mode != mode or record.reference not in references:
+            continue
+        if progress:
+            progress(record.name)
+        if record.reference not in states:
+            lay = reference_layout(work, record.reference, references[record.reference])
+            reference = read_reference(work, record.reference) if mode != "scaling" else None
+            thickness = piece_thickness(settings, lay.asset)
+            lay, _, starts, memory = prepare_reference(work, lay, thickness, settings.validate)
+            states[record.reference] = _Reference(lay, Generator.build(lay, reference, mode, settings), thickness,
+                                                  starts, memory)
+        records[i] = attempt(states[record.reference], record.attempt, record.name, out, settings)
+    write_json(out / REPORT_FILE, {**report, "samples": records})
+    shutil.rmtree(out / ".staging", ignore_errors=True)
+    return records
+
+
 @dataclass
 class AugmentSummary:
     """What one ``augment`` run did; written (with every sample) as ``report.json``.
 
     Attributes:
         shots: the training objects (references); ``held_out`` the category's other objects.
-        attempted, passed, rejected: sample counts; ``reasons`` counts rejections by failed check.
+        attempted, passed, rejected: sample counts; ``first_try`` passed as drawn, ``corrected`` passed
+            after correction (trimming aside), ``trimmed`` passed with a joint range trimmed;
+            ``reasons`` counts rejections by failed check.
         stage_seconds: wall time of each stage.
         sheets: the contact sheets written.
     """
@@ -749,6 +789,9 @@ class AugmentSummary:
     attempted: int = 0
     passed: int = 0
     rejected: int = 0
+    first_try: int = 0
+    corrected: int = 0
+    trimmed: int = 0
     reasons: dict[str, int] = field(default_factory=dict)
     stage_seconds: dict[str, float] = field(default_factory=dict)
     sheets: list[str] = field(default_factory=list)
@@ -886,8 +929,11 @@ def augment(data: Path | None, category: str, out: Path, settings: Settings, *, 
     t = time.perf_counter()
     sheets = write_sheets(out, references, records, settings.sheet)
     times["contact sheets"] = time.perf_counter() - t
+    fixed = [r for r in records if r.passed and not r.first_try]
     summary = AugmentSummary(category, str(data), str(out), shots, held_out, attempted=len(records),
                              passed=sum(r.passed for r in records), rejected=sum(not r.passed for r in records),
+                             first_try=sum(r.first_try for r in records),
+                             corrected=sum(not r.trimmed for r in fixed), trimmed=sum(bool(r.trimmed) for r in fixed),
                              reasons=_reasons(records), stage_seconds=times, sheets=[str(p) for p in sheets])
     write_json(out / REPORT_FILE, {"summary": summary, **read_json(out / REPORT_FILE)})
     return summary

@@ -502,14 +502,15 @@ def decompose(work: Path, config: DecomposeConfig | None = None, jobs: int | Non
 
 
 def validate(folders: Iterable[Path], config: ValidateConfig | None = None,
-             progress: Progress | None = None) -> list[AssetReport]:
-    """Validate each folder; a folder that cannot be validated at all is a failed report."""
+             progress: Progress | None = None, reference: Path | None = None) -> list[AssetReport]:
+    """Validate each folder (against ``reference``, see :func:`validate_asset`); a folder that cannot be
+    validated at all is a failed report."""
     reports = []
     for folder in folders:
         if progress:
             progress(Path(folder).name)
         try:
-            reports.append(validate_asset(Path(folder), config))
+            reports.append(validate_asset(Path(folder), config, reference=reference))
         except ArtiaugError as exc:
             report = AssetReport(path=str(folder))
             report.checks.append(Check("load_mujoco", False, str(exc)))

@@ -441,8 +441,10 @@ def dynamics(model, config: ValidateConfig, report: AssetReport) -> None:
     fails, with where it stopped), and the state must stay finite and bounded.
     Contacts that the rest pose has by design (a hinge barrel in its knuckle, the
     pairs the sweep allows, see :class:`_Baseline`) are left out of the
-    simulation, and the others push back only past the sweep's tolerance (a negative
-    contact margin), so the drive meets only contacts that the sweep would count.
+    simulation; the others are made soft over the sweep's tolerance (constraint
+    impedance rising from nothing at contact to MuJoCo's default at the tolerance's
+    depth), so a part jams where it would pass through another by more than the
+    sweep allows, not where it only grazes it.
     """
     import mujoco
 
@@ -469,9 +471,9 @@ def dynamics(model, config: ValidateConfig, report: AssetReport) -> None:
     stops: list[str] = []
     warnings = dict.fromkeys((mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
                               mujoco.mjtWarning.mjWARN_BADQVEL), 0)
-    previous, margin = mujoco.get_mjcb_contactfilter(), model.geom_margin.copy()
+    previous, solimp = mujoco.get_mjcb_contactfilter(), model.geom_solimp.copy()
     mujoco.set_mjcb_contactfilter(discard if designed else None)
-    model.geom_margin[:] = margin - config.tolerance * report.diagonal
+    model.geom_solimp[:] = [mujoco.mjMINIMP, 0.95, config.tolerance * report.diagonal, 0.5, 2.0]
     try:
         for j in joints:
             goals = [("turn", 2 * np.pi)] if j.continuous else [("lower", j.lower), ("upper", j.upper)]
@@ -482,10 +484,11 @@ def dynamics(model, config: ValidateConfig, report: AssetReport) -> None:
                 for step in range(steps):
                     ramp = 0.5 - 0.5 * np.cos(np.pi * min(1.0, step / (0.6 * steps)))  # 0 -> 1, then held
                     data.qfrc_applied[:] = 0.0
-                    for o in joints:
+                    for o in joints:  # PD plus the bias forces (gravity) of the last step, as a servo has
                         target = o.start + ramp * (goal - o.start) if o is j else o.start
                         err = target - data.qpos[o.qpos]
-                        data.qfrc_applied[o.dof] = inertia[o.dof] * (omega**2 * err - 2 * omega * data.qvel[o.dof])
+                        data.qfrc_applied[o.dof] = (inertia[o.dof] * (omega**2 * err - 2 * omega * data.qvel[o.dof])
+                                                    + data.qfrc_bias[o.dof])
                     mujoco.mj_step(model, data)
                     if not (np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all()):
                         problems.append(f"NaN in the state at step {step} driving {j.name} to {label}")
@@ -503,7 +506,7 @@ def dynamics(model, config: ValidateConfig, report: AssetReport) -> None:
                     warnings[w] += int(data.warning[w].number)
     finally:
         mujoco.set_mjcb_contactfilter(previous)
-        model.geom_margin[:] = margin
+        model.geom_solimp[:] = solimp
     problems.extend(f"{w.name} x{n}" for w, n in warnings.items() if n)
     problems.extend(stops)
     drives = sum(1 if j.continuous else 2 for j in joints)

@@ -1,0 +1,129 @@
+"""What the sweep allows and what it does not: a hinge barrel turning in its knuckle, a new contact as deep
+elsewhere on the same two bodies, a buried part, a rest pose outside the limits, a part that jams."""
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from artiaug.asset import Asset, Joint, Link
+from artiaug.demo import make_demo_asset
+from artiaug.demo.texture import write_texture
+from artiaug.generate import piece_thickness
+from artiaug.io.export import write_asset
+from artiaug.settings import load_settings
+from artiaug.simready import SimReadyConfig, convex_hull, make_sim_ready
+from artiaug.validate import AssetReport, ValidateConfig, validate_asset
+from artiaug.validate.memory import piece_model
+from artiaug.validate.run import _diagonal, dynamics, excesses
+
+CONFIG = ValidateConfig(pybullet=False)
+R, DEPTH = 0.02, 0.008  # barrel radius; how deep the barrel sits in its knuckle, metres
+
+
+def _box(lo, hi):
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    return convex_hull(corners, 1e-4)
+
+
+def _half_barrel(start: float):
+    """Half a cylinder of radius R about the z axis, from angle ``start`` over pi."""
+    angles = np.linspace(start, start + np.pi, 13)
+    ring = np.stack([R * np.cos(angles), R * np.sin(angles), np.zeros_like(angles)], axis=1)
+    return convex_hull(np.concatenate([ring, ring + [0, 0, 0.04]]), 1e-4)
+
+
+def _hinge(lower: float, upper: float, arm: bool) -> tuple[Asset, list, list[str]]:
+    """A lid on a hinge about z: its barrel (two halves) sits DEPTH deep in a knuckle (two blocks) at rest;
+    with ``arm``, the lid also has an arm that swings into a wall of the base, as deep, at -pi/2."""
+    pieces = [_half_barrel(-np.pi / 2), _half_barrel(np.pi / 2),  # lid: barrel halves at +x and -x
+              _box((R - DEPTH, -0.03, 0), (0.05, 0.03, 0.04)), _box((-0.05, -0.03, 0), (DEPTH - R, 0.03, 0.04))]
+    owner = ["lid", "lid", "base", "base"]
+    if arm:
+        pieces += [_box((-0.005, 0.06, 0), (0.005, 0.15, 0.04)), _box((0.15 - DEPTH, -0.05, 0), (0.2, 0.05, 0.04))]
+        owner += ["lid", "base"]
+    joint = Joint("hinge", "revolute", "base", "lid", np.eye(4), np.array([0.0, 0.0, 1.0]), lower, upper)
+    return Asset("hinge", {"base": Link("base"), "lid": Link("lid")}, [joint]), pieces, owner
+
+
+def _failing(asset, pieces, owner) -> list[tuple[str, str]]:
+    """The piece pairs (by link) whose new penetration exceeds the tolerance, over the whole sweep."""
+    pm = piece_model(asset, pieces, owner)
+    data = mujoco.MjData(pm.model)
+    mujoco.mj_kinematics(pm.model, data)
+    tol = CONFIG.tolerance * _diagonal(pm.model, data)
+    return sorted({tuple(sorted(int(pm.geom_piece[g]) for g in e.contact.geoms))
+                   for e in excesses(pm.model, CONFIG) if e.new > tol})
+
+
+def test_a_hinge_barrel_turning_in_its_knuckle_borrows_the_rest_depth():
+    asset, pieces, owner = _hinge(-np.pi, np.pi, arm=False)
+    assert _failing(asset, pieces, owner) == []  # each barrel half meets the other block, as deep
+
+
+def test_a_new_contact_as_deep_elsewhere_on_the_same_bodies_fails():
+    asset, pieces, owner = _hinge(-np.pi / 2, 0.0, arm=True)
+    pm = piece_model(asset, pieces, owner)
+    data = mujoco.MjData(pm.model)
+    mujoco.mj_kinematics(pm.model, data)
+    assert DEPTH > 2 * CONFIG.tolerance * _diagonal(pm.model, data)
+    assert _failing(asset, pieces, owner) == [(4, 5)]  # the arm in the wall; the barrel still passes
+
+
+def test_the_rest_pose_is_the_stored_pose_even_where_the_limits_exclude_it():
+    """Limits [-pi/2 - 0.2, -pi/2] start the lid with its arm in the wall: measured from there, the contact
+    would be allowed; measured from the stored pose (0), it is new."""
+    asset, pieces, owner = _hinge(-np.pi / 2 - 0.2, -np.pi / 2, arm=True)
+    assert (4, 5) in _failing(asset, pieces, owner)
+
+
+def test_the_barrel_does_not_jam_the_driven_lid_but_the_arm_does():
+    for arm, jams in ((False, False), (True, True)):
+        asset, pieces, owner = _hinge(-np.pi / 2 - 0.3, 0.5, arm)
+        pm = piece_model(asset, pieces, owner)
+        report = AssetReport(path="hinge")
+        data = mujoco.MjData(pm.model)
+        mujoco.mj_kinematics(pm.model, data)
+        report.diagonal = _diagonal(pm.model, data)
+        dynamics(pm.model, CONFIG, report)
+        check = report.check("dynamics")
+        assert check.passed != jams, check.detail
+        if jams:
+            assert "hinge driven to lower" in check.detail and "stopped at" in check.detail
+
+
+def _export(asset, pieces, owner, folder: Path) -> Path:
+    frames = asset.link_transforms()
+    collisions: dict = {name: [] for name in asset.links}
+    for hull, link in zip(pieces, owner, strict=True):
+        collisions[link].append(type(hull)(hull.vertices - frames[link][:3, 3], hull.faces))
+    return write_asset(make_sim_ready(asset, SimReadyConfig(), collisions=collisions), folder)
+
+
+def test_a_part_buried_in_its_parent_fails_against_its_reference(tmp_path: Path):
+    """A box 10% of the diagonal inside the base, on a short prismatic joint: without a reference the
+    burial is reported at rest; against the reference it was made from, it fails."""
+    base = _box((0, 0, 0), (0.3, 0.3, 0.1))
+
+    def object_with(offset: float) -> tuple[Asset, list, list[str]]:
+        box = _box((0.1, 0.1, 0.1 - offset), (0.2, 0.2, 0.2 - offset))
+        slide = Joint("slide", "prismatic", "base", "box", np.eye(4), np.array([0.0, 0.0, 1.0]), 0.0, 0.01)
+        return Asset("buried", {"base": Link("base"), "box": Link("box")}, [slide]), [base, box], ["base", "box"]
+
+    reference = _export(*object_with(0.0), tmp_path / "reference")
+    buried = _export(*object_with(0.05), tmp_path / "buried")
+    alone = validate_asset(buried, CONFIG)
+    assert max(alone.rest_contacts.values()) > 0.1, alone.summary()
+    against = validate_asset(buried, CONFIG, reference=reference)
+    assert not against.passed and not against.check("rest").passed
+    assert against.start_failures[0].fraction > 0.1
+    assert validate_asset(reference, CONFIG, reference=reference).passed
+
+
+def test_sampled_pieces_are_thickened_by_a_share_of_the_diagonal_not_a_fixed_length(tmp_path: Path):
+    settings = load_settings("Scissors")
+    rng = np.random.default_rng(0)
+    demo = make_demo_asset("Scissors", rng, write_texture(tmp_path / "t.png", rng))
+    assert piece_thickness(settings, demo) == pytest.approx(settings.decompose.min_thickness * demo.bbox_diagonal())
+    assert piece_thickness(settings, demo) < 1e-3 < settings.decompose.min_thickness  # a share, not 2 mm
