@@ -31,7 +31,7 @@ def _half_barrel(start: float):
     """Half a cylinder of radius R about the z axis, from angle ``start`` over pi."""
     angles = np.linspace(start, start + np.pi, 13)
     ring = np.stack([R * np.cos(angles), R * np.sin(angles), np.zeros_like(angles)], axis=1)
-    return convex_hull(np.concatenate([ring, ring + [0, 0, 0.04]]), 1e-4)
+    return convex_hull(np.concatenate([ring, ring + np.array([0.0, 0.0, 0.04])]), 1e-4)
 
 
 def _hinge(lower: float, upper: float, arm: bool) -> tuple[Asset, list, list[str]]:
