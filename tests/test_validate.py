@@ -141,7 +141,8 @@ def test_a_folder_rewritten_in_place_is_validated_as_it_now_is(tmp_path: Path):
 
     def write(shift: float) -> None:
         for f, mesh in zip(lid, meshes, strict=True):
-            rows = [f"v {x:+.6e} {y:+.6e} {z:+.6e}" for x, y, z in np.asarray(mesh.vertices) + np.array([0.0, shift, 0.0])]
+            moved = np.asarray(mesh.vertices) + np.array([0.0, shift, 0.0])
+            rows = [f"v {x:+.6e} {y:+.6e} {z:+.6e}" for x, y, z in moved]
             rows += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in np.asarray(mesh.faces)]
             f.write_text("\n".join(rows) + "\n")
             os.utime(f, ns=(0, 10**18))
