@@ -619,7 +619,7 @@ def attempt(ref: _Reference, index: int, name: str, out: Path, settings: Setting
     first = outcome
     seconds = [outcome.seconds_export, outcome.seconds_validate, 0.0]
     correction: dict = {}
-    drawn_asset = asset
+    trimmed: dict[str, dict] = {}
 
     def failing() -> bool:
         return not outcome.passed and set(outcome.failed) <= CORRECTABLE
@@ -631,7 +631,7 @@ def attempt(ref: _Reference, index: int, name: str, out: Path, settings: Setting
         return limits
 
     def again() -> Outcome:
-        extra = {"correction": correction, "trimmed": trim_record(drawn_asset, asset)}
+        extra = {"correction": correction, "trimmed": trimmed}
         result = stage(asset, pieces, lay.piece_link, staged, settings, {**provenance, **extra}, ref.starts)
         seconds[0] += result.seconds_export
         seconds[1] += result.seconds_validate
@@ -641,7 +641,8 @@ def attempt(ref: _Reference, index: int, name: str, out: Path, settings: Setting
     if failing() and settings.trim:
         beyond = retrim(own)
         if beyond:
-            asset = asset.with_limits(beyond)
+            before, asset = asset, asset.with_limits(beyond)
+            _add_trims(trimmed, trim_record(before, asset))
             outcome = again()
     if failing() and settings.correct.enabled:
         t = time.perf_counter()
@@ -662,16 +663,28 @@ def attempt(ref: _Reference, index: int, name: str, out: Path, settings: Setting
     if failing() and settings.trim:
         cut = retrim(None)
         if cut and min(range_kept(lay.asset, {**own, **cut}).values()) >= settings.min_kept:
-            asset = asset.with_limits(cut)
+            before, asset = asset, asset.with_limits(cut)
+            _add_trims(trimmed, trim_record(before, asset))
             outcome = again()
     final = place(out, name, staged, outcome)
     apd = outcome.report.apd if outcome.report is not None else float("nan")
     limits = {j.name: (j.lower, j.upper) for j in asset.joints if j.limited and j.name in own}
-    trimmed = {n: r["given_up"] for n, r in trim_record(drawn_asset, asset).items()}
     return SampleRecord(name, lay.asset.object_id, mode, index, outcome.passed, first.passed,
                         "" if outcome.passed else outcome.reason, outcome.failed, first.failed, redraws, shrink,
-                        bool(correction), correction, trimmed, range_kept(lay.asset, limits), apd, composed,
+                        bool(correction), correction, {n: r["given_up"] for n, r in trimmed.items()},
+                        range_kept(lay.asset, limits), apd, composed,
                         seconds[0], seconds[1], seconds[2], str(final))
+
+
+def _add_trims(trimmed: dict[str, dict], new: dict[str, dict]) -> None:
+    """Fold the :func:`trim_record` ``new`` into ``trimmed``: a joint trimmed twice keeps its first limits,
+    and gives up its share of them."""
+    for name, record in new.items():
+        if name in trimmed:
+            lo, hi = trimmed[name]["limits"]
+            width = record["trimmed"][1] - record["trimmed"][0]
+            record = {**record, "limits": [lo, hi], "given_up": float(1 - width / (hi - lo)) if hi > lo else 0.0}
+        trimmed[name] = record
 
 
 def piece_thickness(settings: Settings, reference: Asset) -> float:

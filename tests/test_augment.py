@@ -45,7 +45,12 @@ def test_augment_writes_validated_textured_samples(augmented):
     _, out, _, output = augmented
     report = json.loads((out / "report.json").read_text())
     summary = report["summary"]
-    assert summary["attempted"] == 6 and summary["passed"] + summary["rejected"] == 6
+    # 2 accepted per shot were asked for: rejected attempts are drawn again, up to 4 x 2 per shot
+    assert summary["passed"] == 6 and summary["attempted"] == summary["passed"] + summary["rejected"] <= 24
+    assert summary["passed"] == summary["first_try"] + summary["corrected"] + summary["trimmed"]
+    for shot in summary["shots"]:
+        mine = [s for s in report["samples"] if s["reference"] == shot]
+        assert sum(s["passed"] for s in mine) == 2 and [s["attempt"] for s in mine] == list(range(len(mine)))
     assert set(summary["stage_seconds"]) >= {"ingest", "decompose", "train", "sync", "sample"}
     passed = [s for s in report["samples"] if s["passed"]]
     assert passed, "no demo sample passed validation"
@@ -64,7 +69,7 @@ def test_augment_writes_validated_textured_samples(augmented):
     assert resolved["settings"]["per_shape"] == 2 and resolved["settings"]["source"].endswith("tiny.toml")
     sheets = sorted(p.name for p in (out / "contact_sheets").glob("*.png"))
     assert sheets == sorted(f"{s}.png" for s in resolved["shots"])
-    assert "samples pass" in " ".join(output.split())
+    assert "6 samples accepted of" in " ".join(output.split())
 
 
 def test_samples_are_new_shapes_with_the_reference_topology(augmented):
@@ -114,7 +119,7 @@ def test_sampling_again_leaves_no_earlier_sample(augmented, tmp_path: Path):
     settings = load_settings("Scissors", root / "tiny.toml")
     target = tmp_path / "samples"
     first = sample(work, references, target, settings)
-    assert _sample_folders(target) == {r.name for r in first} and len(first) == 2 * len(references)
+    assert _sample_folders(target) == {r.name for r in first} and sum(r.passed for r in first) == 2 * len(references)
     (target / "notes").mkdir()  # not a sample: left alone
 
     fewer = sample(work, references, target, replace(settings, per_shape=1, seed=1))  # other settings

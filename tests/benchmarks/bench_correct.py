@@ -1,0 +1,100 @@
+"""Benchmark: what correction delivers, per category, for our samples and for random per-part scaling.
+
+For each category: ingest the shared objects, decompose and fine-tune on the
+shots, synchronize, then sample ``--per-shape`` accepted samples per shot in
+each mode with the same validator (rest check against the reference, sweep,
+driven dynamics, PyBullet), the same joint-limit treatment and the same
+attempt cap. Records attempts, first-try validity and validity after
+correction (of attempts), rejections by check, correction time per sample
+(median and 95th percentile, over all attempts and over the corrected ones),
+the Chamfer distance each correction moved its sample, APD, and the share of
+the reference's joint range each accepted sample keeps. Categories without a
+settings file run on the defaults: nothing was tuned on them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+from harness import machine, parser, peak_rss_mb
+
+from artiaug import pipeline
+from artiaug.generate import fit_shots, sample, split, sync
+from artiaug.settings import load_settings
+
+MODES = {"ours": "synchronized", "scaling": "scaling"}
+
+
+def _spread(values: list[float]) -> dict[str, float]:
+    if not values:
+        return {}
+    return {"median": round(float(np.median(values)), 4), "p95": round(float(np.percentile(values, 95)), 4),
+            "min": round(float(np.min(values)), 4), "max": round(float(np.max(values)), 4)}
+
+
+def _method(records: list) -> dict:
+    attempts = len(records)
+    accepted = [r for r in records if r.passed]
+    corrected = [r for r in records if r.corrected]
+    reasons: dict[str, int] = {}
+    for r in records:
+        for name in [] if r.passed else r.failed:
+            reasons[name] = reasons.get(name, 0) + 1
+    kept = [v for r in accepted for v in r.range_kept.values()]
+    return {
+        "attempts": attempts,
+        "accepted": len(accepted),
+        "first_try_validity": round(sum(r.first_try for r in records) / max(attempts, 1), 4),
+        "validity_after_correction": round(len(accepted) / max(attempts, 1), 4),
+        "accepted_after_trimming": sum(bool(r.trimmed) for r in accepted),
+        "rejected_by": reasons,
+        "correct_s_all": _spread([r.seconds_correct for r in records]),
+        "correct_s_corrected": _spread([r.seconds_correct for r in corrected]),
+        "correction_chamfer": _spread([r.correction.get("chamfer", 0.0) for r in corrected if r.passed]),
+        "correction_retreat_scale": _spread([r.correction.get("scale", 1.0) for r in corrected if r.passed]),
+        "apd_x100_accepted_mean": round(100 * float(np.mean([r.apd for r in accepted])), 5) if accepted else None,
+        "apd_x100_first_draws_mean": round(100 * float(np.nanmean([r.apd for r in records if r.first_try])), 5)
+        if any(r.first_try for r in records) else None,
+        "range_kept": _spread(kept),
+        "range_kept_below_095": sum(v < 0.95 for v in kept),
+    }
+
+
+def main() -> None:
+    cli = parser(__doc__)
+    cli.add_argument("--categories", default="Scissors,Laptop,Bucket,Faucet,Refrigerator")
+    cli.add_argument("--per-shape", type=int, default=8)
+    cli.add_argument("--seed", type=int, default=0)
+    cli.add_argument("--work", type=Path, default=Path("work/bench-correct"),
+                     help="work folders (kept, so a rerun reuses the decomposition and the fine-tuning)")
+    args = cli.parse_args()
+    result: dict = {"benchmark": __doc__.splitlines()[0], "machine": machine(cpus=os.cpu_count()),
+                    "per_shape": args.per_shape, "seed": args.seed, "categories": {}}
+    for category in args.categories.split(","):
+        settings = replace(load_settings(category), per_shape=args.per_shape, seed=args.seed)
+        work = args.work / category
+        start = time.perf_counter()
+        ingested = asdict(pipeline.ingest(args.data, category, work / "work"))
+        shots, _ = split(ingested, settings.shots)
+        fit_shots(work / "work", ingested, shots, settings, "cpu")
+        sync(work / "work", shots, settings.sync, seed=settings.seed, device="cpu")
+        prepared = time.perf_counter() - start
+        folders = {r["object_id"]: Path(r["folder"]) for r in ingested["objects"]}
+        entry: dict = {"settings_file": settings.source, "shots": shots, "prepare_s": round(prepared, 1)}
+        for method, mode in MODES.items():
+            t = time.perf_counter()
+            records = sample(work / "work", {s: folders[s] for s in shots}, work / method, settings, mode)
+            entry[method] = {**_method(records), "seconds": round(time.perf_counter() - t, 1)}
+        result["categories"][category] = entry
+        result["peak_rss_mb"] = peak_rss_mb()
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(result, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
