@@ -33,6 +33,8 @@ bench: venv
 	$(BIN)/python tests/benchmarks/bench_deform.py --data $(SHARED) --out tests/benchmarks/results/deform.json
 	$(BIN)/python tests/benchmarks/bench_deform.py --data $(SHARED) --seed 1 --out tests/benchmarks/results/deform-seed1.json
 	$(BIN)/python tests/benchmarks/bench_augment.py --data $(SHARED) --out tests/benchmarks/results/augment.json
+	$(BIN)/python tests/benchmarks/bench_originals.py --data $(SHARED) --out tests/benchmarks/results/originals.json
+	$(BIN)/python tests/benchmarks/bench_correct.py --data $(SHARED) --out tests/benchmarks/results/correct.json
 	for c in Laptop Bucket; do \
 	  $(BIN)/artiaug evaluate $(SHARED) --category $$c --per-shape 40 --out work/evaluate/$$c --work work/evaluate/work-$$c && \
 	  cp work/evaluate/$$c/evaluation.json tests/benchmarks/results/evaluate-$$c.json && \

@@ -27,9 +27,12 @@ def test_evaluate_scores_every_method_against_the_held_out_objects(tmp_path: Pat
     for r in summary["results"]:
         s = r["scores"]
         assert s["mmd"] >= 0 and 0 <= s["cov"] <= 1 and 0 <= s["nna"] <= 1 and 0 <= s["jsd"] <= 1
-        assert r["attempted"] == (3 if r["method"] == "shots" else 6)
+        if r["method"] == "shots":
+            assert r["attempted"] == 3
+        else:  # 2 accepted per shot asked for; rejected attempts drawn again, up to 4 x 2 per shot
+            assert r["valid"] == 6 and 6 <= r["attempted"] <= 24
     assert report["means"]["shots"]["validity"] is None
-    assert report["means"]["ours"]["validity"] == pytest.approx(
-        next(r["valid"] for r in summary["results"] if r["method"] == "ours") / 6)
+    ours = next(r for r in summary["results"] if r["method"] == "ours")
+    assert report["means"]["ours"]["validity"] == pytest.approx(ours["valid"] / ours["attempted"])
     table = (tmp_path / "eval" / "Scissors.md").read_text()
     assert all(f"| {m} |" in table for m in ("shots", "scaling", "independent", "ours"))

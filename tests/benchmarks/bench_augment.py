@@ -1,11 +1,12 @@
 """Benchmark of ``augment`` on the shared Scissors (``make bench``).
 
 The whole run from a cold work folder and an empty piece cache (CoACD runs on
-every link): the four shared Scissors as shots, 40 samples each. Records the
-time of each stage and in all (goal: under 10 minutes), the per-sample time of
-sampling + composing + exporting (median, goal under 0.3 s) and of validation,
-the share of samples that load in MuJoCo and pass the sweep, why the others
-were rejected, and the peak memory of the process; then, where SAPIEN is
+every link): the four shared Scissors as shots, 40 accepted samples each. Records
+the time of each stage and in all (goal: under 10 minutes), the per-sample time
+of sampling + composing + exporting (median, goal under 0.3 s), of validation
+and of correction (median and 95th percentile, goal under 0.5 s median), the
+attempts, first-try passes and passes after correction, why the others were
+rejected, and the peak memory of the process; then, where SAPIEN is
 installed, how many of all the samples written (rejected ones included) also
 load in SAPIEN (``validate --sapien``'s check, after the memory is taken).
 """
@@ -57,20 +58,28 @@ def main() -> None:
         "stage_s": {k: round(v, 1) for k, v in summary.stage_seconds.items()},
         "attempted": summary.attempted,
         "passed": summary.passed,
+        "first_try": summary.first_try,
+        "corrected": summary.corrected,
+        "trimmed": summary.trimmed,
         "pass_share": round(summary.passed / max(summary.attempted, 1), 3),
+        "first_try_share": round(summary.first_try / max(summary.attempted, 1), 3),
         "rejected_by": summary.reasons,
         "passed_with_textures": textured,
         "per_sample_s": {"sample_compose_export_median": round(float(np.median(make)), 3),
                          "sample_compose_export_p95": round(float(np.percentile(make, 95)), 3),
-                         "validate_median": round(float(np.median([s["seconds_validate"] for s in samples])), 3)},
+                         "validate_median": round(float(np.median([s["seconds_validate"] for s in samples])), 3),
+                         "correct_median": round(float(np.median([s["seconds_correct"] for s in samples])), 3),
+                         "correct_p95": round(float(np.percentile([s["seconds_correct"] for s in samples], 95)), 3)},
         "per_reference": {ref: {"attempted": sum(s["reference"] == ref for s in samples),
+                                "first_try": sum(s["reference"] == ref and s["first_try"] for s in samples),
                                 "passed": sum(s["reference"] == ref and s["passed"] for s in samples)}
                           for ref in summary.shots},
         "peak_rss_mb": peak[0],
         "peak_rss_children_mb": peak[1],
         "sapien": sapien,
         "goals": {"total_under_600_s": total < 600,
-                  "sample_compose_export_under_0.3_s": float(np.median(make)) < 0.3},
+                  "sample_compose_export_under_0.3_s": float(np.median(make)) < 0.3,
+                  "correct_under_0.5_s": float(np.median([s["seconds_correct"] for s in samples])) < 0.5},
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
