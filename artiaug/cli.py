@@ -454,15 +454,17 @@ def correct(
 ) -> None:
     """Correct the rejected samples of a sample run (one made with --no-correct, say): each is drawn again from
     its seed and moved, in its own code space, until its parts stop passing through each other."""
-    from artiaug.generate import REPORT_FILE, correct_samples
+    from artiaug.generate import REPORT_FILE, SETTINGS_FILE, correct_samples
     from artiaug.io.workfolder import read_json
     from artiaug.settings import load_settings
 
     work = _work(work, category)
     ingested = pipeline.read_ingest(work)
     report = read_json(out / REPORT_FILE) if (out / REPORT_FILE).is_file() else {}
-    resolved = _with_correction(load_settings(ingested["category"], settings,
-                                              seed=report.get("settings", {}).get("seed")), True)
+    run = read_json(out / SETTINGS_FILE)["settings"] if (out / SETTINGS_FILE).is_file() else report.get(
+        "settings", {})  # augment's resolved settings, or sample's
+    resolved = _with_correction(load_settings(ingested["category"], settings, seed=run.get("seed"),
+                                              per_shape=run.get("per_shape")), True)
     folders = {r["object_id"]: Path(r["folder"]) for r in ingested["objects"]}
     todo = sum(not r["passed"] for r in report.get("samples", []))
     with _progress("correct", todo) as step:

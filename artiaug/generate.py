@@ -761,7 +761,11 @@ def correct_samples(work: Path, references: dict[str, Path], out: Path, settings
     if not (out / REPORT_FILE).is_file():
         raise ArtiaugError(f"no {REPORT_FILE} of a sample run", path=out, fix="run 'artiaug sample' first")
     report = read_json(out / REPORT_FILE)
-    records = [SampleRecord(**r) for r in report.get("samples", [])]
+    try:
+        records = [SampleRecord(**r) for r in report.get("samples", [])]
+    except TypeError as exc:
+        raise ArtiaugError(f"the report was written by another version of artiaug ({exc})", path=out / REPORT_FILE,
+                           fix="sample again into a new folder") from None
     states: dict[str, _Reference] = {}
     for i, record in enumerate(records):
         if record.passed or record.mode != mode or record.reference not in references:

@@ -132,3 +132,25 @@ def test_sampling_again_leaves_no_earlier_sample(augmented, tmp_path: Path):
     again = sample(work, references, target, replace(settings, per_shape=1, seed=1))
     assert not planted.exists() and Path(again[0].path).is_dir()
     assert _sample_folders(target) == {r.name for r in fewer} | {"notes"}
+
+
+def test_correct_repairs_what_sampling_without_correction_rejected(augmented, tmp_path: Path):
+    root, _, work, _ = augmented
+    target = tmp_path / "uncorrected"
+    common = ["--work", str(work), "--settings", str(root / "tiny.toml")]
+    result = runner.invoke(app, ["sample", *common, "--out", str(target), "--no-correct"])
+    assert result.exit_code == 0, result.output
+    before = json.loads((target / "report.json").read_text())["samples"]
+    assert not any(s["corrected"] for s in before)
+    assert any(not s["passed"] for s in before), "the demo scissors must have a sample to correct"
+    result = runner.invoke(app, ["correct", str(target), *common])
+    assert result.exit_code == 0, result.output
+    after = json.loads((target / "report.json").read_text())["samples"]
+    assert [s["name"] for s in after] == [s["name"] for s in before]
+    for old, new in zip(before, after, strict=True):
+        if old["passed"]:
+            assert new == old  # what passed is left as it was
+        else:
+            assert new["corrected"] or new["failed"] != ["sweep"]  # every rejection by contact was corrected
+            assert Path(new["path"]).is_dir() and (Path(new["path"]).parent.name == "rejected") != new["passed"]
+    assert sum(s["passed"] for s in after) >= sum(s["passed"] for s in before)
