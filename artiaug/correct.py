@@ -30,7 +30,9 @@ have no clear shape nearby), the sample retreats along the segment from θ to
 reference's with it: bisection finds a share s of θ whose deepest excess is
 within the margin, or no deeper than halfway from the reference's own (which
 validation passes) to the tolerance, the largest it can tell apart, so the
-sample keeps as much of its deformation as the physics allows.
+sample keeps as much of its deformation as the physics allows. A share below
+``min_share`` is not taken: so close to its reference, the sample would be a
+copy of it, not a new shape, and a new code is the better answer.
 
 Pure computation besides the MuJoCo collision queries; object frame, metres.
 """
@@ -62,7 +64,8 @@ class CorrectConfig:
         margin: the aim, as a share of the validation tolerance: every excess below
             ``margin`` x tolerance, so the exported sample passes with room to spare.
         retreat: where the steps leave contacts, scale θ towards 0 (the reference) by bisection,
-            ``retreat`` halvings at most (0: never).
+            ``retreat`` halvings at most (0: never)...
+        min_share: ...keeping at least this share of θ (below it the sample stays failed).
         damping: weight of the change of θ against the squared excesses, relative to the
             mean squared gradient (small: the steps are Gauss-Newton steps).
     """
@@ -72,14 +75,17 @@ class CorrectConfig:
     margin: float = 0.5
     damping: float = 1e-3
     retreat: int = 8
+    min_share: float = 0.5
 
     def __post_init__(self) -> None:
         from artiaug.errors import ArtiaugError
 
-        if self.steps < 0 or not 0.0 <= self.margin < 1.0 or self.damping < 0 or self.retreat < 0:
+        if (self.steps < 0 or not 0.0 <= self.margin < 1.0 or self.damping < 0 or self.retreat < 0
+                or not 0.0 < self.min_share <= 1.0):
             raise ArtiaugError(f"correction steps {self.steps}, margin {self.margin}, damping {self.damping}",
                                element="[correct]",
-                               fix="use steps >= 0, 0 <= margin < 1, damping >= 0 and retreat >= 0")
+                               fix="use steps >= 0, 0 <= margin < 1, damping >= 0, retreat >= 0 and "
+                                   "0 < min_share <= 1")
 
 
 @dataclass
@@ -290,8 +296,10 @@ class Corrector:
             tolerance = self.validate.tolerance * diagonal
             floor = max((e.new for e in at_zero), default=target)  # the reference's own, below the tolerance
             floor = max(target, 0.5 * (floor + tolerance)) if floor < tolerance else target
-            lo, hi = 0.0, 1.0
+            lo, hi = 0.0, 1.0  # bisection below min_share is not needed: such a share is not taken
             for _ in range(self.config.retreat):
+                if hi <= self.config.min_share:
+                    break
                 mid = 0.5 * (lo + hi)
                 t_pm, t_found, t_energy = self._evaluate(mid * theta, blend(mid), target)
                 if max((e.new for e in t_found), default=0.0) <= floor and self.admissible(mid * theta):
@@ -299,7 +307,7 @@ class Corrector:
                     best = (t_pm, t_found, t_energy)
                 else:
                     hi = mid
-            if lo > 0.0:
+            if lo >= self.config.min_share:
                 pm, found, energy = best
                 theta, scale, limits = lo * theta, lo, blend(lo)
                 history.append(energy)
