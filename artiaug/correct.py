@@ -64,8 +64,8 @@ class CorrectConfig:
         margin: the aim, as a share of the validation tolerance: every excess below
             ``margin`` x tolerance, so the exported sample passes with room to spare.
         retreat: where the steps leave contacts, scale θ towards 0 (the reference) by bisection,
-            ``retreat`` halvings at most (0: never)...
-        min_share: ...keeping at least this share of θ (below it the sample stays failed).
+            ``retreat`` halvings at most (0: never), keeping at least ``min_share`` of θ.
+        min_share: the least share of θ a retreat keeps; below it the sample stays failed.
         damping: weight of the change of θ against the squared excesses, relative to the
             mean squared gradient (small: the steps are Gauss-Newton steps).
     """
@@ -220,10 +220,11 @@ class Corrector:
 
     Attributes:
         lay: the reference layout; ``displace`` the sample family; ``kinematics`` its kinematics.
-        admissible: whether a θ may be taken (the family's own check, such as no flipped triangle).
         validate: the sweep settings (the same as validation's).
         thickness: the pieces' minimum thickness, metres.
+        config: the correction settings.
         reference: the starting-pose contacts of the reference itself (θ = 0).
+        admissible: whether a θ may be taken (the family's own check, such as no flipped triangle).
     """
 
     lay: Layout

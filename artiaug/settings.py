@@ -60,9 +60,11 @@ class Settings:
         sheet: samples shown on each reference's contact sheet.
         attempts: attempts per reference at most, as a multiple of ``per_shape``: a sample that
             still fails after correction is kept under ``rejected/`` and a new code is drawn.
-        trim: a sample that still has parts passing through each other after correction has
-            its joint limits trimmed to where contact begins (recorded in its ``meta.json``)...
-        min_kept: ...if every trimmed joint keeps at least this share of its range.
+        trim: joint ranges of a sample that reach past its reference's and meet contact there
+            are trimmed to where contact begins, and so, after correction, are any ranges of a
+            sample still failing, if every trimmed joint keeps at least ``min_kept`` of its
+            reference's range (recorded in the sample's ``meta.json``).
+        min_kept: see ``trim``.
         source: the settings file read, ``None`` for defaults.
     """
 
