@@ -113,8 +113,9 @@ def test_a_part_buried_in_its_parent_fails_against_its_reference(tmp_path: Path)
 
     reference = _export(*object_with(0.0), tmp_path / "reference")
     buried = _export(*object_with(0.05), tmp_path / "buried")
-    alone = validate_asset(buried, CONFIG)
-    assert max(alone.rest_contacts.values()) > 0.1, alone.summary()
+    alone = validate_asset(buried, CONFIG)  # no reference: deeper than any hinge of the shared originals
+    assert max(alone.rest_contacts.values()) > 0.1 and not alone.check("rest").passed, alone.summary()
+    assert not alone.passed and alone.check("sweep").passed
     against = validate_asset(buried, CONFIG, reference=reference)
     assert not against.passed and not against.check("rest").passed
     assert against.start_failures[0].fraction > 0.1

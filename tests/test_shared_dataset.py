@@ -63,8 +63,12 @@ def test_every_converted_object_loads_and_articulates(converted: dict[str, tuple
         for name in LOADS:
             check = r.check(name)
             assert check is not None and check.passed, f"{r.path}: {name}: {check and check.detail}"
-    passed = sum(r.passed for r in reports)
+    passed = sum(r.check("sweep").passed for r in reports)
     assert passed >= 40, f"only {passed}/61 pass the sweep with hull collision (44 measured)"
+    # hulls that swallow a neighbouring part at rest (a bucket's handle inside the hull of its body) are
+    # buried parts to the rest check, which no convex-piece original is (tests/benchmarks/results/originals.json)
+    for r in reports:
+        assert r.check("rest").passed == (max(r.rest_contacts.values(), default=0.0) <= 0.05), r.path
     # driven, a part reaches both limits wherever the sweep finds nothing in its way
     stuck = [r.summary() for r in reports if r.check("sweep").passed and not r.check("dynamics").passed]
     assert not stuck, stuck

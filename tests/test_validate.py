@@ -36,7 +36,7 @@ def _object(tmp_path: Path, with_post: bool) -> Path:
 def test_free_hinge_passes_every_check(tmp_path: Path):
     report = validate_asset(_object(tmp_path, with_post=False))
     assert report.passed, report.summary()
-    assert {c.name for c in report.checks} == {"load_mujoco", "sweep", "dynamics", "load_pybullet"}
+    assert {c.name for c in report.checks} == {"load_mujoco", "sweep", "rest", "dynamics", "load_pybullet"}
     assert report.diagonal > 0
 
 

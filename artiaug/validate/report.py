@@ -25,6 +25,9 @@ class ValidateConfig:
         states: extra states of the other joints while one sweeps, as fractions of
             their range (0 lower, 1 upper), each joint alone and all together; the
             limits themselves are always checked.
+        rest_limit: without a reference, the rest check fails a body pair penetrating deeper
+            than this share of the diagonal at rest (the 61 shared originals reach 2.9%, as
+            hinge barrels sit in their knuckles; a part buried in another goes deeper).
     """
 
     steps: int = 64
@@ -34,6 +37,7 @@ class ValidateConfig:
     sapien: bool = False
     contacts: str = "geoms"
     states: tuple[float, ...] = ()
+    rest_limit: float = 0.05
 
     def __post_init__(self) -> None:
         if any(not 0.0 <= s <= 1.0 for s in self.states):

@@ -319,8 +319,9 @@ def sweep(model, config: ValidateConfig, report: AssetReport, reference: StartDe
     """Sweep every movable joint in every context; record rest contacts, the worst and failing pairs.
 
     With a ``reference``, a starting pose whose contact is deeper than the reference's
-    same contact, beyond the tolerance, fails the ``rest`` check. Without one, such
-    contacts (deeper than the tolerance) are listed in ``report.rest_contacts`` only.
+    same contact, beyond the tolerance, fails the ``rest`` check. Without one, the rest
+    contacts are listed in ``report.rest_contacts``, and the ``rest`` check fails only a
+    body pair deeper than ``config.rest_limit``: a part inside another.
     """
     import mujoco
 
@@ -385,6 +386,13 @@ def sweep(model, config: ValidateConfig, report: AssetReport, reference: StartDe
         else:
             detail = "no pair deeper than in the reference beyond the tolerance"
         report.checks.append(Check("rest", not report.start_failures, detail))
+    else:
+        buried = {k: v for k, v in report.rest_contacts.items() if v > config.rest_limit}
+        detail = (f"{', '.join(f'{k} {v:.2%}' for k, v in buried.items())} of diagonal deep at rest (more than "
+                  f"{config.rest_limit:.0%}: a part inside another)" if buried else
+                  f"deepest at rest {max(report.rest_contacts.values(), default=0.0):.2%} of diagonal "
+                  f"(up to {config.rest_limit:.0%} is how hinges are modelled)")
+        report.checks.append(Check("rest", not buried, detail))
 
 
 def contact_free_limits(model, config: ValidateConfig, reference: StartDepths | None = None
