@@ -201,6 +201,7 @@ class Correction:
         clear: True if no contact exceeds the margin afterwards.
         scale: the share of the stepped θ kept by the retreat towards the reference (1: none).
         seconds: wall time.
+        history: E(θ) at the start and after each step taken (and the retreat), m^2.
     """
 
     params: np.ndarray

@@ -1,6 +1,8 @@
-"""Running the checks: MuJoCo load, joint sweeps with penetration measured against rest, driven
-dynamics, PyBullet load, optionally SAPIEN load. Only this module, :mod:`artiaug.validate.pybullet_check`
-and :mod:`artiaug.validate.sapien_check` import simulators."""
+"""Running the checks: MuJoCo load, joint sweeps with penetration measured against rest (and, given a
+reference, starting poses against the reference's), driven dynamics, PyBullet load, optionally SAPIEN
+load. Simulators are imported by this package alone (this module, :mod:`artiaug.validate.memory`,
+:mod:`artiaug.validate.pybullet_check`, :mod:`artiaug.validate.sapien_check`), and by
+:mod:`artiaug.correct`, which reads the posed bodies of the in-memory model."""
 
 from __future__ import annotations
 
