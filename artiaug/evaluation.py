@@ -38,13 +38,17 @@ Stages = Callable[[str, int | None], Callable[[str], None]]
 
 @dataclass
 class MethodResult:
-    """One method on one seed: its scores and, for generated samples, the share passing validation."""
+    """One method on one seed: its scores (over the accepted samples, which are what a user receives) and,
+    for generated samples, the attempts, those accepted (``valid``), those that passed as drawn
+    (``first_try``) and the mean APD of the accepted ones (a share of the diagonal)."""
 
     method: str
     seed: int
     scores: Scores
     attempted: int
     valid: int | None
+    first_try: int | None = None
+    apd: float | None = None
 
     @property
     def validity(self) -> float | None:
@@ -69,20 +73,30 @@ class Evaluation:
                                         for k in ("mmd", "cov", "nna", "jsd")}
         valid = [r.validity for r in mine if r.validity is not None]
         out["validity"] = float(np.mean(valid)) if valid else None
+        first = [r.first_try / r.attempted for r in mine if r.first_try is not None and r.attempted]
+        out["first_try"] = float(np.mean(first)) if first else None
+        apd = [r.apd for r in mine if r.apd is not None]
+        out["apd"] = float(np.mean(apd)) if apd else None
         return out
 
     def table(self) -> str:
-        """Markdown table: MMD x10^3, COV %, 1-NNA %, JSD and validity %, means over the seeds."""
+        """Markdown table: MMD x10^3, COV %, 1-NNA %, JSD over the accepted samples, first-try and
+        corrected validity % of the attempts, APD x10^2; means over the seeds."""
         lines = [f"**{self.category}** ({len(self.shots)} shots, {len(self.test)} test objects, "
-                 f"{self.per_shape} samples per shot, seeds {', '.join(map(str, self.seeds))})", "",
-                 "| method | MMD ×10³ ↓ | COV % ↑ | 1-NNA % ↓ | JSD ↓ | valid % ↑ |", "|---|---|---|---|---|---|"]
+                 f"{self.per_shape} accepted samples asked per shot, seeds {', '.join(map(str, self.seeds))})", "",
+                 "| method | MMD ×10³ ↓ | COV % ↑ | 1-NNA % ↓ | JSD ↓ | first try % ↑ | valid % ↑ | APD ×10² ↓ |",
+                 "|---|---|---|---|---|---|---|---|"]
         for method in METHODS:
             if not any(r.method == method for r in self.results):
                 continue
             m = self.mean(method)
-            valid = "-" if m["validity"] is None else f"{100 * m['validity']:.1f}"
+
+            def share(key: str, m: dict = m) -> str:
+                return "-" if m[key] is None else f"{100 * m[key]:.1f}"
+
+            apd = "-" if m["apd"] is None else f"{100 * m['apd']:.3f}"
             lines.append(f"| {method} | {1e3 * m['mmd']:.3f} | {100 * m['cov']:.1f} | {100 * m['nna']:.1f} | "
-                         f"{m['jsd']:.4f} | {valid} |")
+                         f"{m['jsd']:.4f} | {share('first_try')} | {share('validity')} | {apd} |")
         return "\n".join(lines) + "\n"
 
 
@@ -139,10 +153,14 @@ def evaluate(data: Path, category: str, out: Path, settings: Settings, *, work: 
             target = out / method / f"seed{seed}"
             records = sample(work, {s: folders[s] for s in shots}, target, run, MODE[method],
                              progress=stages(f"{method} {seed}", len(shots) * run.per_shape))
-            paths = [Path(r.path) for r in records]
+            paths = [Path(r.path) for r in records if r.passed]
+            if not paths:
+                raise ArtiaugError(f"no {method} sample of seed {seed} was accepted in {len(records)} attempts",
+                                   path=target, fix="raise [augment] attempts, or look at the rejected reports")
             clouds = _clouds(paths, seed, stages(f"score {method} {seed}", len(paths)))
             result.results.append(MethodResult(method, seed, score(clouds, test, rng), len(records),
-                                               sum(r.passed for r in records)))
+                                               len(paths), sum(r.first_try for r in records),
+                                               float(np.mean([r.apd for r in records if r.passed]))))
     result.seconds = time.perf_counter() - start
     write_json(out / "evaluation.json", {"summary": result, "means": {m: result.mean(m) for m in methods}})
     (out / f"{category}.md").write_text(result.table(), encoding="utf-8")

@@ -7,6 +7,7 @@ import pytest
 from typer.testing import CliRunner
 
 from artiaug.cli import app
+from artiaug.validate import ValidateConfig
 
 runner = CliRunner()
 
@@ -30,9 +31,11 @@ def test_evaluate_scores_every_method_against_the_held_out_objects(tmp_path: Pat
         if r["method"] == "shots":
             assert r["attempted"] == 3
         else:  # 2 accepted per shot asked for; rejected attempts drawn again, up to 4 x 2 per shot
-            assert r["valid"] == 6 and 6 <= r["attempted"] <= 24
+            assert r["valid"] == 6 and 6 <= r["attempted"] <= 24 and 0 <= r["first_try"] <= r["valid"]
+            assert 0 <= r["apd"] < ValidateConfig().tolerance  # accepted: no state beyond the tolerance
     assert report["means"]["shots"]["validity"] is None
     ours = next(r for r in summary["results"] if r["method"] == "ours")
     assert report["means"]["ours"]["validity"] == pytest.approx(ours["valid"] / ours["attempted"])
     table = (tmp_path / "eval" / "Scissors.md").read_text()
+    assert "first try %" in table and "APD" in table
     assert all(f"| {m} |" in table for m in ("shots", "scaling", "independent", "ours"))
