@@ -212,7 +212,8 @@ def validate(
 ) -> None:
     """Load in MuJoCo and PyBullet (and SAPIEN), sweep every joint, check penetration and dynamics.
 
-    Without --reference, penetration already there at rest is listed (the 'at rest' column), not failed.
+    Without --reference, penetration already there at rest is listed (the 'at rest' column) and fails only
+    beyond 5% of the diagonal, a part inside another.
     """
     config = ValidateConfig(steps=steps, tolerance=tolerance, pybullet=pybullet, sapien=sapien, contacts=contacts)
     with _progress("validate", len(asset_dirs)) as step:
@@ -382,6 +383,8 @@ def sync(
 
 def _sample_table(title: str, records: list) -> None:
     """Per reference: attempts, first-try passes, passes after correction (and trimming), rejections by check."""
+    from artiaug.generate import rejection_reasons
+
     table = Table(title=title)
     for col in ("reference", "attempts", "first try", "corrected", "trimmed", "accepted", "rejected by",
                 "correct s (median)", "APD x10^2 (mean)"):
@@ -389,10 +392,7 @@ def _sample_table(title: str, records: list) -> None:
     for ref in dict.fromkeys(r.reference for r in records):
         mine = [r for r in records if r.reference == ref]
         fixed = [r for r in mine if r.passed and not r.first_try]
-        reasons: dict[str, int] = {}
-        for r in mine:
-            for name in [] if r.passed else r.failed:
-                reasons[name] = reasons.get(name, 0) + 1
+        reasons = rejection_reasons(mine)
         table.add_row(ref, str(len(mine)), str(sum(r.first_try for r in mine)),
                       str(sum(not r.trimmed for r in fixed)), str(sum(bool(r.trimmed) for r in fixed)),
                       str(sum(r.passed for r in mine)), ", ".join(f"{k} {v}" for k, v in reasons.items()) or "-",

@@ -533,13 +533,13 @@ CORRECTABLE = frozenset({"sweep", "rest", "dynamics"})
 
 
 def prepare_reference(work: Path, lay: Layout, thickness: float, config: ValidateConfig
-                      ) -> tuple[Layout, Path, StartDepths, StartDepths]:
+                      ) -> tuple[Layout, StartDepths, StartDepths]:
     """The reference as samples are made from it: its joint limits trimmed to where its own contact
     begins (where the data itself collides), exported with its work-folder pieces as samples are
     (``work/references/<id>``, with what was trimmed in its ``meta.json``).
 
-    Returns the layout with the trimmed limits, the folder, and the starting-pose contacts that
-    every sample is held to: of the exported folder (for validation) and of the in-memory
+    Returns the layout with the trimmed limits and the starting-pose contacts that every sample
+    is held to: of the exported folder (for validation) and of the in-memory
     model (for correction and trimming).
     """
     zero = [np.zeros_like(pp.points) for pp in lay.parts]
@@ -554,7 +554,7 @@ def prepare_reference(work: Path, lay: Layout, thickness: float, config: Validat
     sim = make_sim_ready(asset, SimReadyConfig(), collisions=_pieces_by_link(asset, pieces, lay.piece_link))
     write_asset(sim, folder, force=True, provenance={"stage": "reference", "object_id": lay.asset.object_id,
                                                        "trimmed": trim_record(untrimmed, asset)})
-    return lay, folder, start_depths(load_mujoco(folder / "mobility.urdf"), config), memory
+    return lay, start_depths(load_mujoco(folder / "mobility.urdf"), config), memory
 
 
 def range_kept(reference: Asset, limits: dict[str, tuple[float, float]]) -> dict[str, float]:
@@ -687,6 +687,15 @@ def _add_trims(trimmed: dict[str, dict], new: dict[str, dict]) -> None:
         trimmed[name] = record
 
 
+def _reference_state(work: Path, ref_id: str, folder: Path, mode: str, settings: Settings) -> _Reference:
+    """Everything sampling reference ``ref_id`` (object folder ``folder``) in ``mode`` needs, its limits trimmed."""
+    lay = reference_layout(work, ref_id, folder)
+    reference = read_reference(work, ref_id) if mode != "scaling" else None
+    thickness = piece_thickness(settings, lay.asset)
+    lay, starts, memory = prepare_reference(work, lay, thickness, settings.validate)
+    return _Reference(lay, Generator.build(lay, reference, mode, settings), thickness, starts, memory)
+
+
 def piece_thickness(settings: Settings, reference: Asset) -> float:
     """Metres: the least thickness of a sample's collision pieces, the decomposition's own (a share of the
     reference's bounding-box diagonal), so a sample's pieces are as thick as its reference's."""
@@ -723,9 +732,6 @@ def sample(work: Path, references: dict[str, Path], out: Path, settings: Setting
     records: list[SampleRecord] = []
     cap = settings.attempts * settings.per_shape
     for ref_id, folder in references.items():
-        lay = reference_layout(work, ref_id, folder)
-        reference = read_reference(work, ref_id) if mode != "scaling" else None
-        thickness = piece_thickness(settings, lay.asset)
         state: _Reference | None = None
         accepted = index = 0
         while accepted < settings.per_shape and index < cap:
@@ -736,10 +742,7 @@ def sample(work: Path, references: dict[str, Path], out: Path, settings: Setting
             if old is not None and Path(old.path).is_dir():
                 record = old
             else:
-                if state is None:
-                    lay, _, starts, memory = prepare_reference(work, lay, thickness, settings.validate)
-                    state = _Reference(lay, Generator.build(lay, reference, mode, settings), thickness, starts,
-                                       memory)
+                state = state or _reference_state(work, ref_id, folder, mode, settings)
                 record = attempt(state, index, name, out, settings)
             records.append(record)
             accepted += record.passed
@@ -773,12 +776,8 @@ def correct_samples(work: Path, references: dict[str, Path], out: Path, settings
         if progress:
             progress(record.name)
         if record.reference not in states:
-            lay = reference_layout(work, record.reference, references[record.reference])
-            reference = read_reference(work, record.reference) if mode != "scaling" else None
-            thickness = piece_thickness(settings, lay.asset)
-            lay, _, starts, memory = prepare_reference(work, lay, thickness, settings.validate)
-            states[record.reference] = _Reference(lay, Generator.build(lay, reference, mode, settings), thickness,
-                                                  starts, memory)
+            states[record.reference] = _reference_state(work, record.reference, references[record.reference], mode,
+                                                        settings)
         records[i] = attempt(states[record.reference], record.attempt, record.name, out, settings)
     write_json(out / REPORT_FILE, {**report, "samples": records})
     shutil.rmtree(out / ".staging", ignore_errors=True)
@@ -951,12 +950,12 @@ def augment(data: Path | None, category: str, out: Path, settings: Settings, *, 
                              passed=sum(r.passed for r in records), rejected=sum(not r.passed for r in records),
                              first_try=sum(r.first_try for r in records),
                              corrected=sum(not r.trimmed for r in fixed), trimmed=sum(bool(r.trimmed) for r in fixed),
-                             reasons=_reasons(records), stage_seconds=times, sheets=[str(p) for p in sheets])
+                             reasons=rejection_reasons(records), stage_seconds=times, sheets=[str(p) for p in sheets])
     write_json(out / REPORT_FILE, {"summary": summary, **read_json(out / REPORT_FILE)})
     return summary
 
 
-def _reasons(records: list[SampleRecord]) -> dict[str, int]:
+def rejection_reasons(records: list[SampleRecord]) -> dict[str, int]:
     """Rejections counted by the checks that failed (``sweep``, ``load_mujoco``, ...)."""
     counts: dict[str, int] = {}
     for r in records:

@@ -24,7 +24,7 @@ import numpy as np
 from harness import machine, parser, peak_rss_mb
 
 from artiaug import pipeline
-from artiaug.generate import fit_shots, sample, split, sync
+from artiaug.generate import fit_shots, rejection_reasons, sample, split, sync
 from artiaug.settings import load_settings
 
 MODES = {"ours": "synchronized", "scaling": "scaling"}
@@ -41,10 +41,6 @@ def _method(records: list) -> dict:
     attempts = len(records)
     accepted = [r for r in records if r.passed]
     corrected = [r for r in records if r.corrected]
-    reasons: dict[str, int] = {}
-    for r in records:
-        for name in [] if r.passed else r.failed:
-            reasons[name] = reasons.get(name, 0) + 1
     kept = [v for r in accepted for v in r.range_kept.values()]
     return {
         "attempts": attempts,
@@ -52,7 +48,7 @@ def _method(records: list) -> dict:
         "first_try_validity": round(sum(r.first_try for r in records) / max(attempts, 1), 4),
         "validity_after_correction": round(len(accepted) / max(attempts, 1), 4),
         "accepted_after_trimming": sum(bool(r.trimmed) for r in accepted),
-        "rejected_by": reasons,
+        "rejected_by": rejection_reasons(records),
         "correct_s_all": _spread([r.seconds_correct for r in records]),
         "correct_s_corrected": _spread([r.seconds_correct for r in corrected]),
         "correction_chamfer": _spread([r.correction.get("chamfer", 0.0) for r in corrected if r.passed]),
