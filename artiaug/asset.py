@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from artiaug.errors import UrdfError
-from artiaug.transforms import apply, axis_angle, translation
+from artiaug.transforms import apply, axis_angle, invert, translation
 
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
 MOVABLE_TYPES = ("revolute", "continuous", "prismatic")
@@ -207,6 +207,32 @@ class Asset:
         joints = [replace(j, lower=limits[j.name][0], upper=limits[j.name][1]) if j.name in limits else j
                   for j in self.joints]
         return replace(self, joints=joints)
+
+    def subtree(self, link: str) -> list[str]:
+        """``link`` and every link below it."""
+        out, stack = [], [link]
+        while stack:
+            name = stack.pop()
+            out.append(name)
+            stack.extend(j.child for j in self.child_joints(name))
+        return out
+
+    def repose_motion(self, name: str, value: float) -> np.ndarray:
+        """(4, 4) object-frame motion of the links below joint ``name`` from rest to ``value``."""
+        child = self.joint(name).child
+        return self.link_transforms({name: value})[child] @ invert(self.link_transforms()[child])
+
+    def reposed(self, name: str, value: float) -> Asset:
+        """A copy whose rest pose has joint ``name`` at ``value`` (radians or metres): the links below it
+        moved there (meshes in the object frame), the joint's origin with them, its limits counted
+        from the new rest."""
+        motion = self.repose_motion(name, value)
+        below = set(self.subtree(self.joint(name).child))
+        links = {n: replace(link, visuals=[replace(v, mesh=v.mesh.transformed(motion)) for v in link.visuals])
+                 if n in below else link for n, link in self.links.items()}
+        joints = [replace(j, origin=j.origin @ j.motion(value), lower=j.lower - value, upper=j.upper - value)
+                  if j.name == name else j for j in self.joints]
+        return replace(self, links=links, joints=joints)
 
     def movable_joints(self) -> list[Joint]:
         return [j for j in self.joints if j.movable]

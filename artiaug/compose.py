@@ -21,7 +21,7 @@ metres.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import sparse
@@ -197,23 +197,60 @@ def _extent_ratio(lay: Layout, moved: list[np.ndarray], link: str, axis: np.ndar
 
 
 @dataclass
+class Hinge:
+    """How a child part's points near its hinge follow the parent part's field.
+
+    Attributes:
+        child, parent: part indices.
+        share: (N_child,) weight of the parent's field at each child point, in [0, 1]
+            (0 at the child's pivot row, which :func:`attach` reads).
+        child_pivot, parent_pivot: the rows of the child's top frame origin in the child's and
+            the parent's points.
+    """
+
+    child: int
+    parent: int
+    share: np.ndarray
+    child_pivot: int
+    parent_pivot: int
+
+
+@dataclass
 class PieceField:
-    """The blended cage field of every part: displacement = ``operators[p] @ offsets``.
+    """The blended cage field of every part: displacement = ``operators[p] @ offsets``, then
+    each hinge's correction (see :func:`piece_field`).
 
     Attributes:
         operators: per part, sparse (N_p, 42 * M) float64: row i holds
             sum_m w_m(x_i) Phi_m(x_i) over the pieces m of the part, where Phi_m are the
-            mean value coordinates in piece m's cage and w_m a partition of unity.
+            mean value coordinates in piece m's cage and w_m a partition of unity; a child
+            part's rows near its hinge mix in the parent's pieces by the hinge's share.
         cages: (M, 42, 3) cage vertices of every piece, metres.
+        hinges: the revolute children whose hinge regions follow their parents, parents first.
     """
 
     operators: list[sparse.csr_matrix]
     cages: np.ndarray
+    hinges: list[Hinge] = field(default_factory=list)
 
     def displacements(self, offsets: np.ndarray) -> list[np.ndarray]:
-        """Per part (N_p, 3) displacements for cage vertex ``offsets`` (M, 42, 3), metres."""
+        """Per part (N_p, 3) displacements for cage vertex ``offsets`` (M, 42, 3), metres.
+
+        A hinged child's rows away from its hinge are its own field translated so that its pivot
+        goes where the parent's field takes it (s = 0), its hinge rows the parent's field (s = 1),
+        mixed in between, so :func:`attach` then has only the parent's own translation to add.
+        """
         flat = np.asarray(offsets, np.float64).reshape(-1, 3)
-        return [op @ flat for op in self.operators]
+        out = [op @ flat for op in self.operators]
+        moved: dict[int, tuple[Hinge, np.ndarray]] = {}
+        for h in self.hinges:
+            shift = out[h.parent][h.parent_pivot] - out[h.child][h.child_pivot]
+            out[h.child] = out[h.child] + (1.0 - h.share)[:, None] * shift
+            if h.parent in moved:  # the parent's own translation, where the hinge sits, for the parent-led rows
+                up, up_shift = moved[h.parent]
+                out[h.child] = out[h.child] + h.share[:, None] * ((1.0 - up.share[h.parent_pivot]) * up_shift)
+            moved[h.child] = (h, shift)
+        return out
 
 
 def blend_weights(points: np.ndarray, pieces: list[Hull], width: float) -> np.ndarray:
@@ -233,34 +270,85 @@ def blend_weights(points: np.ndarray, pieces: list[Hull], width: float) -> np.nd
     return w / w.sum(axis=1, keepdims=True)
 
 
-def piece_field(lay: Layout, cages: np.ndarray, faces: np.ndarray, blend: float = 0.03,
+def _operator(points: np.ndarray, ids: list[int], weights: np.ndarray, cages: np.ndarray, faces: np.ndarray,
+              columns: int, chunk: int) -> sparse.csr_matrix:
+    """Sparse (N, columns) rows sum_j weights[i, j] Phi_{ids[j]}(points[i]) (mean value coordinates)."""
+    nv = cages.shape[1]
+    data, rows, cols = [np.zeros(0)], [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+    for j, m in enumerate(ids):
+        sel = np.flatnonzero(weights[:, j] > 0)
+        for start in range(0, len(sel), chunk):
+            part = sel[start:start + chunk]
+            phi = mean_value_coordinates(points[part], cages[m], faces) * weights[part, j, None]
+            rows.append(np.repeat(part, nv))
+            cols.append(np.tile(np.arange(nv) + m * nv, len(part)))
+            data.append(phi.reshape(-1))
+    return sparse.csr_matrix((np.concatenate(data), (np.concatenate(rows), np.concatenate(cols))),
+                             shape=(len(points), columns))
+
+
+def hinge_share(lay: Layout, child: int, radius: float) -> np.ndarray:
+    """(N_child,) how much each point of revolute child part ``child`` follows its parent's field:
+    exp(-(a / r)^2) exp(-(b / r)^2), with a the distance to the joint axis, b the distance bound
+    to the nearest piece of the parent part and r = ``radius`` metres; 0 at the pivot row.
+
+    A bucket handle's ends in their ears, a lid's hinge edge along its base, a blade's boss at
+    its screw move with the part they turn in, so the pair fits together at every angle as it
+    does in the reference; the rest of the child keeps its own deformation.
+    """
+    pp = lay.parts[child]
+    joint = lay.asset.joint(pp.part.joint) if pp.part.joint else None
+    parent = next((p for p, q in enumerate(lay.parts) if child in q.part.children), None)
+    share = np.zeros(len(pp.points))
+    if joint is None or joint.type not in ("revolute", "continuous") or parent is None or radius <= 0:
+        return share
+    parent_pieces = [lay.pieces[m] for m in lay.parts[parent].piece_rows]
+    if not parent_pieces:
+        return share
+    frame = lay.frames[pp.part.top]
+    axis = frame[:3, :3] @ joint.axis
+    axis = axis / np.linalg.norm(axis)
+    rel = pp.points - frame[:3, 3]
+    off_axis = np.linalg.norm(rel - np.outer(rel @ axis, axis), axis=1)
+    near = np.min(np.stack([np.maximum(signed_distance_bound(pp.points, plane_equations(h)), 0.0)
+                            for h in parent_pieces], axis=1), axis=1)
+    share = np.exp(-(off_axis / radius) ** 2 - (near / radius) ** 2)
+    share[share < 1e-6] = 0.0
+    share[pp.origin_rows[pp.part.top]] = 0.0
+    return share
+
+
+def piece_field(lay: Layout, cages: np.ndarray, faces: np.ndarray, blend: float = 0.03, hinge: float = 0.0,
                 chunk: int = 4096) -> PieceField:
     """The :class:`PieceField` of ``lay`` for piece ``cages`` (M, 42, 3) metres with cage ``faces``.
 
-    The blend width is ``blend`` times each part's bounding-box diagonal.
+    The blend width is ``blend`` times each part's bounding-box diagonal. With ``hinge`` > 0,
+    the points of each revolute child near its axis and its parent follow the parent's field
+    (:func:`hinge_share`, radius ``hinge`` times the object's diagonal).
     """
-    nv = cages.shape[1]
-    operators = []
-    for pp in lay.parts:
+    columns = cages.shape[1] * len(lay.pieces)
+    radius = hinge * lay.asset.bbox_diagonal()
+    operators, hinges = [], []
+    for c, pp in enumerate(lay.parts):
         ids = sorted(pp.piece_rows)
-        rows_total = len(pp.points)
         if not ids:
-            operators.append(sparse.csr_matrix((rows_total, nv * len(lay.pieces))))
+            operators.append(sparse.csr_matrix((len(pp.points), columns)))
             continue
         span = pp.points.max(axis=0) - pp.points.min(axis=0)
-        w = blend_weights(pp.points, [lay.pieces[m] for m in ids], blend * float(np.linalg.norm(span)))
-        data, rows, cols = [], [], []
-        for j, m in enumerate(ids):
-            sel = np.flatnonzero(w[:, j] > 0)
-            for start in range(0, len(sel), chunk):
-                part = sel[start:start + chunk]
-                phi = mean_value_coordinates(pp.points[part], cages[m], faces) * w[part, j, None]
-                rows.append(np.repeat(part, nv))
-                cols.append(np.tile(np.arange(nv) + m * nv, len(part)))
-                data.append(phi.reshape(-1))
-        operators.append(sparse.csr_matrix((np.concatenate(data), (np.concatenate(rows), np.concatenate(cols))),
-                                           shape=(rows_total, nv * len(lay.pieces))))
-    return PieceField(operators, cages)
+        weights = blend_weights(pp.points, [lay.pieces[m] for m in ids], blend * float(np.linalg.norm(span)))
+        share = hinge_share(lay, c, radius)
+        if share.any():
+            parent = next(p for p, q in enumerate(lay.parts) if c in q.part.children)
+            up = sorted(lay.parts[parent].piece_rows)
+            rows = lay.parts[parent].points
+            up_span = rows.max(axis=0) - rows.min(axis=0)
+            up_weights = blend_weights(pp.points, [lay.pieces[m] for m in up], blend * float(np.linalg.norm(up_span)))
+            ids = ids + up
+            weights = np.concatenate([weights * (1.0 - share)[:, None], up_weights * share[:, None]], axis=1)
+            hinges.append(Hinge(c, parent, share, pp.origin_rows[pp.part.top],
+                                lay.parts[parent].origin_rows[pp.part.top]))
+        operators.append(_operator(pp.points, ids, weights, cages, faces, columns, chunk))
+    return PieceField(operators, cages, hinges)
 
 
 def scaling_displacements(lay: Layout, factors: dict[str, np.ndarray]) -> list[np.ndarray]:

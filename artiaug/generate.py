@@ -44,7 +44,7 @@ from artiaug.synchronize import CodeModel, SyncConfig, fit_code_model, synchroni
 from artiaug.validate import AssetReport, ValidateConfig, validate_asset
 from artiaug.validate.memory import piece_model
 from artiaug.validate.run import StartDepths, load_mujoco, start_depths
-from artiaug.validate.trim import trim_limits, trim_record
+from artiaug.validate.trim import settle, trim_limits, trim_record
 
 log = logging.getLogger(__name__)
 
@@ -197,14 +197,17 @@ class SyncRecord:
 
 
 def member_limits(assets: dict[str, Asset], group: dict, ref: str, members: list[str],
-                  mirrors: dict[str, dict[str, np.ndarray]]) -> tuple[list[str], np.ndarray]:
+                  mirrors: dict[str, dict[str, np.ndarray]], poses: dict[str, dict[str, float]] | None = None
+                  ) -> tuple[list[str], np.ndarray]:
     """The reference's revolute joints and, per member, the limits of its matching joint (n, J, 2).
 
-    Joints are matched through their child parts; a member whose axis turns the
-    other way (in the object frame, after the part's mirror ``mirrors[member][link]``, given
-    for the reference's links)
-    has its limits negated and swapped, so every row uses the reference's sense.
+    Joints are matched through their child parts. A member's limits are counted from the
+    state ``poses[member][link]`` in which its part matches the reference's at rest (radians,
+    given for the reference's links; 0 where absent), and a member whose axis turns the
+    other way (in the object frame, after the part's map ``mirrors[member][link]``)
+    has its limits negated and swapped, so every row uses the reference's rest and sense.
     """
+    poses = poses or {}
     asset = assets[ref]
     part_links = {p.top: p.links for p in parts(asset)}
     frames = {m: assets[m].link_transforms() for m in members}
@@ -220,8 +223,10 @@ def member_limits(assets: dict[str, Asset], group: dict, ref: str, members: list
                 continue
             found = [mirrors.get(member, {}).get(link) for link in part_links[joint.child]]
             mirror = next((f for f in found if f is not None), np.eye(3))
+            at = next((poses[member][n] for n in part_links[joint.child] if n in poses.get(member, {})), 0.0)
             other = np.linalg.det(mirror) * mirror @ frames[member][theirs.child][:3, :3] @ theirs.axis
-            limits[i, k] = (theirs.lower, theirs.upper) if axis @ other >= 0 else (-theirs.upper, -theirs.lower)
+            lower, upper = theirs.lower - at, theirs.upper - at
+            limits[i, k] = (lower, upper) if axis @ other >= 0 else (-upper, -lower)
     return [j.name for j in joints], limits
 
 
@@ -268,17 +273,20 @@ def sync(work: Path, members: list[str], config: SyncConfig | None = None, *, we
         k = network.config.bases
         y = np.zeros((len(members), len(prepared), k))
         mirrors: dict[str, dict[str, np.ndarray]] = {}
+        poses: dict[str, dict[str, float]] = {}
         for i, other in enumerate(members):
             if other == ref:
                 continue
             corr = read_correspondence(work, ref, other)
             mirrors[other] = {items[ref].links[int(items[ref].piece_link[m])]: corr.transforms[j][:3, :3]
                               for j, m in enumerate(corr.pieces)}
+            poses[other] = {items[ref].links[int(items[ref].piece_link[m])]: float(corr.poses[j])
+                            for j, m in enumerate(corr.pieces)}
             for j, m in enumerate(corr.pieces):
                 target = prepared[m].frame.to_unit(corr.counterpart(items[other].samples, j))
                 y[i, m] = fit_coefficients(prepared[m], bases[m], target, config.fit_rounds, config.fit_ridge,
                                             points=2048)
-        joints, limits = member_limits(assets, group, ref, members, mirrors)
+        joints, limits = member_limits(assets, group, ref, members, mirrors, poses)
         fit_seconds = time.perf_counter() - start
         scales = np.array([p.frame.scale for p in prepared])
         result = synchronize(metric_bases(bases, scales), y, config)
@@ -376,8 +384,8 @@ class Generator:
         if mode == "scaling":
             return cls(None, lay, None, mode, checked=checked)
         assert reference is not None
-        gen = cls(reference, lay, piece_field(lay, reference.cages_metres(), reference.faces, settings.blend), mode,
-                  checked=checked)
+        field_ = piece_field(lay, reference.cages_metres(), reference.faces, settings.blend, settings.hinge)
+        gen = cls(reference, lay, field_, mode, checked=checked)
         if mode == "independent":
             metric = reference.metric_bases()
             for m in range(len(reference.scales)):
@@ -603,7 +611,8 @@ def attempt(ref: _Reference, index: int, name: str, out: Path, settings: Setting
     """Draw sample ``index`` of a reference, export and validate it; where parts pass through each
     other, (1) trim joint ranges that reach past the reference's own to where contact begins,
     (2) correct the parameters, (3) trim any range to where contact begins if each keeps at least
-    ``settings.min_kept`` of the reference's; place it in ``out`` or ``out/rejected``."""
+    ``settings.min_kept`` of the reference's, (4) settle a part that rests at its stop deeper in
+    contact than the reference's to where that contact ends; place it in ``out`` or ``out/rejected``."""
     lay, gen, mode = ref.lay, ref.gen, ref.gen.mode
     start = time.perf_counter()
     rng = seeded_rng(settings.seed, mode, lay.asset.object_id, index)
@@ -665,6 +674,14 @@ def attempt(ref: _Reference, index: int, name: str, out: Path, settings: Setting
         if cut and min(range_kept(lay.asset, {**own, **cut}).values()) >= settings.min_kept:
             before, asset = asset, asset.with_limits(cut)
             _add_trims(trimmed, trim_record(before, asset))
+            outcome = again()
+    if failing() and settings.trim and "rest" in outcome.failed:
+        t = time.perf_counter()
+        settled_asset, settled_pieces, settled = settle(asset, pieces, lay.piece_link, settings.validate, ref.memory)
+        seconds[2] += time.perf_counter() - t
+        if settled:
+            before, asset, pieces = asset, settled_asset, settled_pieces
+            _add_trims(trimmed, {n: {**r, "rest_moved": settled[n]} for n, r in trim_record(before, asset).items()})
             outcome = again()
     final = place(out, name, staged, outcome)
     apd = outcome.report.apd if outcome.report is not None else float("nan")

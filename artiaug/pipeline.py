@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from artiaug.asset import Asset
+from artiaug.asset import Asset, Joint
 from artiaug.decompose.convex import (
     DecomposeConfig,
     LinkMesh,
@@ -29,7 +29,16 @@ from artiaug.decompose.convex import (
     sample_outer_surface,
     sample_surface,
 )
-from artiaug.decompose.correspond import Box, best_mirror, majority, own_piece, part_label, refine_affine, transfer
+from artiaug.decompose.correspond import (
+    Box,
+    best_mirror,
+    best_pose,
+    majority,
+    own_piece,
+    part_label,
+    refine_affine,
+    transfer,
+)
 from artiaug.errors import ArtiaugError, DatasetError
 from artiaug.ingest import Group, build_groups, parts
 from artiaug.io.dataset import Skip, find_objects, load_object
@@ -288,7 +297,8 @@ class TransferRecord:
     ``labels_agree``/``labels_compared`` count pieces whose majority part name
     matches their counterpart's, and ``disagree`` lists the compared pieces whose
     names differ: (position in the pair's list of pieces, like ``flagged``; the
-    piece's part name; its counterpart's).
+    piece's part name; its counterpart's). ``posed`` gives the joints of ``other`` set away from
+    their stored pose (0) so its parts match the reference's at rest (radians or metres).
     """
 
     reference: str
@@ -299,6 +309,7 @@ class TransferRecord:
     labels_agree: int
     labels_compared: int
     disagree: list[tuple[int, str, str]]
+    posed: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass
@@ -353,9 +364,56 @@ def _part_links(asset: Asset, tops: list[str]) -> list[list[str]]:
     return [by_top[t] for t in tops]
 
 
+POSE_STEPS = 25
+"""Joint values tried across a joint's range when posing a part against the reference's (then refined)."""
+
+
+def _pose_values(joint: Joint, steps: int = POSE_STEPS) -> np.ndarray:
+    """The values of ``joint`` to try: a grid over its range, with 0 (the stored pose) first."""
+    if joint.type == "continuous":
+        grid = np.linspace(-np.pi, np.pi, steps, endpoint=False)
+    elif joint.upper > joint.lower:
+        grid = np.linspace(joint.lower, joint.upper, steps)
+    else:
+        grid = np.zeros(0)
+    return np.concatenate([[0.0], grid[np.abs(grid) > 1e-9]])
+
+
+def _posed_part(asset: Asset, samples: np.ndarray, top: str, q: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 3) surface ``samples`` of the part under ``top`` (object frame at rest) moved to the state ``q``,
+    and the (4, 4) object-frame motion that does it."""
+    motion = asset.link_transforms(q)[top] @ invert(asset.link_transforms()[top])
+    return apply(motion, samples), motion
+
+
+def _pose(reference: np.ndarray, asset: Asset, samples: np.ndarray, top: str, q: dict[str, float],
+          box: Box, mirror: np.ndarray) -> float:
+    """The value of the joint above ``top`` (a part of ``asset``, ``samples`` its surface samples at rest)
+    at which the part, its ancestors in the state ``q``, best overlays the reference's part (``reference``
+    normalised by the reference's root box; ``box`` the other's root box, ``mirror`` the root parts'
+    reflection): see :func:`best_pose`."""
+    joint = asset.parent_joint(top)
+    if joint is None or not joint.movable:
+        return 0.0
+    values = _pose_values(joint)
+
+    def candidates(vals: np.ndarray) -> list[np.ndarray]:
+        return [box.normalise(_posed_part(asset, samples, top, {**q, joint.name: float(v)})[0]) for v in vals]
+
+    k = best_pose(reference, candidates(values), 0, mirror)
+    if k == 0:
+        return 0.0
+    step = float(np.abs(np.diff(np.sort(values))).max())
+    fine = np.concatenate([[0.0], values[k] + np.linspace(-step, step, 9)])
+    if joint.type != "continuous":
+        fine = np.clip(fine, min(joint.lower, 0.0), max(joint.upper, 0.0))
+    return float(fine[best_pose(reference, candidates(fine), 0, mirror)])
+
+
 def _transfers(group: Group, assets: dict[str, Asset], items: dict[str, ObjectPieces],
                config: DecomposeConfig, work: Path) -> list[TransferRecord]:
-    """Every member in turn as reference, its pieces carried onto every other member, part by part."""
+    """Every member in turn as reference, its pieces carried onto every other member, part by part, the other
+    member's parts first posed to match the reference's at rest (see :func:`best_pose`)."""
     links = {m: _part_links(assets[m], group.matches[m]) for m in group.members}
     records = []
     for ref in group.members:
@@ -365,20 +423,36 @@ def _transfers(group: Group, assets: dict[str, Asset], items: dict[str, ObjectPi
                 continue
             o = items[other]
             piece_ids, indices, primary, transforms, disagree, compared = [], [], [], [], [], 0
-            for ref_links, other_links in zip(links[ref], links[other], strict=True):
+            poses: list[float] = []
+            state: dict[str, float] = {}
+            roots = []
+            for item, part_links in ((r, links[ref][0]), (o, links[other][0])):
+                rows = np.flatnonzero(np.isin(item.sample_link, [item.links.index(n) for n in part_links
+                                                                   if n in item.links]))
+                roots.append(item.samples[rows])
+            boxes = [Box.around(x) if len(x) else None for x in roots]
+            root_mirror = (best_mirror(boxes[0].normalise(roots[0]), boxes[1].normalise(roots[1]))
+                           if boxes[0] and boxes[1] else np.ones(3))
+            for k, (ref_links, other_links) in enumerate(zip(links[ref], links[other], strict=True)):
                 ids = np.flatnonzero(np.isin(r.piece_link, [r.links.index(n) for n in ref_links if n in r.links]))
                 own = np.flatnonzero(np.isin(r.sample_link, [r.links.index(n) for n in ref_links if n in r.links]))
                 theirs = np.flatnonzero(np.isin(o.sample_link,
                                                 [o.links.index(n) for n in other_links if n in o.links]))
+                top = group.matches[other][k]
+                joint = assets[other].parent_joint(top)
+                if k and joint is not None and len(own) and len(theirs) and boxes[0] and boxes[1]:
+                    state[joint.name] = _pose(boxes[0].normalise(r.samples[own]), assets[other], o.samples[theirs],
+                                              top, state, boxes[1], root_mirror)
                 if not len(ids) or not len(own) or not len(theirs):
                     continue
+                posed, motion = _posed_part(assets[other], o.samples[theirs], top, state)
                 hulls = [r.pieces[i] for i in ids]
                 ref_points = Box.around(r.samples[own]).normalise(r.samples[own])
-                other_box = Box.around(o.samples[theirs])
-                other_points = other_box.normalise(o.samples[theirs])
+                other_box = Box.around(posed)
+                other_points = other_box.normalise(posed)
                 mirror = best_mirror(ref_points, other_points)
                 other_points = refine_affine(ref_points, other_points * mirror)
-                reflect = np.eye(4)  # the mirror about the other part's box centre
+                reflect = np.eye(4)  # the mirror about the posed part's box centre
                 reflect[:3, :3] = np.diag(mirror)
                 reflect[:3, 3] = other_box.centre - mirror * other_box.centre
                 labels = own_piece(r.samples[own], hulls)
@@ -393,15 +467,17 @@ def _transfers(group: Group, assets: dict[str, Asset], items: dict[str, ObjectPi
                 piece_ids.extend(ids.tolist())
                 indices.extend(theirs[i] for i in there.indices)
                 primary.extend(there.primary.tolist())
-                transforms.extend([reflect] * len(ids))
+                transforms.extend([reflect @ motion] * len(ids))
+                poses.extend([state.get(joint.name, 0.0) if k and joint is not None else 0.0] * len(ids))
             primary_arr = np.array(primary, dtype=np.int64)
             write_correspondence(work, PairCorrespondence(
                 ref, other, np.array(piece_ids, dtype=np.int64), indices, primary_arr,
-                np.array(transforms, dtype=np.float64).reshape(-1, 4, 4)))
+                np.array(transforms, dtype=np.float64).reshape(-1, 4, 4), np.array(poses, dtype=np.float64)))
             records.append(TransferRecord(
                 ref, other, len(piece_ids), flagged=[int(m) for m in np.flatnonzero(primary_arr < config.min_points)],
                 empty=[int(m) for m in np.flatnonzero(primary_arr == 0)],
-                labels_agree=compared - len(disagree), labels_compared=compared, disagree=disagree))
+                labels_agree=compared - len(disagree), labels_compared=compared, disagree=disagree,
+                posed={name: round(v, 4) for name, v in state.items() if v}))
     return records
 
 
@@ -414,13 +490,18 @@ def read_ingest(work: Path) -> dict:
     return read_json(path)
 
 
+CORRESPONDENCE_VERSION = 2
+"""Bumped when the correspondence changes meaning (2: the other object's parts posed against the reference's)."""
+
+
 def _fingerprint(config: DecomposeConfig, found: list[LinkPieces], groups: list[dict]) -> str:
     """Digest of everything the artefacts of ``decompose`` depend on: settings, piece keys, groups."""
     import hashlib
     import json
 
-    payload = json.dumps({"config": asdict(config), "links": [[lp.object_id, lp.link, lp.key] for lp in found],
-                          "groups": groups}, sort_keys=True)
+    payload = json.dumps({"version": CORRESPONDENCE_VERSION, "config": asdict(config),
+                          "links": [[lp.object_id, lp.link, lp.key] for lp in found], "groups": groups},
+                         sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()
 
 

@@ -2,7 +2,7 @@
 
 A file may hold any of these tables (every key optional)::
 
-    [augment]    shots, per_shape, seed, blend, min_quality, max_redraws, sheet, attempts, trim, min_kept
+    [augment]    shots, per_shape, seed, blend, hinge, min_quality, max_redraws, sheet, attempts, trim, min_kept
     [correct]    enabled, steps, margin, damping (see CorrectConfig)
     [decompose]  any field of DecomposeConfig (threshold, max_pieces, ...)
     [train]      epochs, max_pairs, lr, freeze_encoder
@@ -54,6 +54,9 @@ class Settings:
         seed: every random choice of training, synchronization and sampling.
         blend: width of the blend between the fields of neighbouring pieces, as a
             fraction of the part's bounding-box diagonal.
+        hinge: radius of the region around each revolute joint where the child part follows its
+            parent's field (so a handle's ends stay fitted in their ears), as a fraction of the
+            object's diagonal; 0 turns it off.
         min_quality: triangles of the visual meshes and pieces whose quality (twice the area
             over the squared longest edge; 0.87 equilateral) exceeds this must not flip.
         max_redraws: new codes drawn for one sample while it would flip such a triangle.
@@ -73,6 +76,7 @@ class Settings:
     per_shape: int = 40
     seed: int = 0
     blend: float = 0.1
+    hinge: float = 0.05
     min_quality: float = 0.05
     max_redraws: int = 10
     sheet: int = 15

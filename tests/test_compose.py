@@ -131,3 +131,33 @@ def test_layout_rows_cover_visuals_pieces_and_origins(demo):
     for p in lay.parts:
         for link, row in p.origin_rows.items():
             np.testing.assert_array_equal(p.points[row], lay.frames[link][:3, 3])
+
+
+def test_a_hinged_child_follows_its_parent_at_the_hinge_and_keeps_its_own_field_elsewhere(demo):
+    """Near a revolute joint's axis and its parent, the child moves with the parent's field (a handle's ends
+    in their ears); elsewhere it keeps its own deformation, translated to stay on its pivot."""
+    asset, lay, cages, _ = demo
+    faces = fit_cage(Hull(lay.pieces[0].vertices, lay.pieces[0].faces)).faces
+    field = piece_field(lay, cages, faces, hinge=0.05)
+    revolute = [p for p in lay.parts if p.part.joint and asset.joint(p.part.joint).type == "revolute"]
+    assert len(field.hinges) == len(revolute)
+    if not revolute:
+        return
+    h = field.hinges[0]
+    child, parent = lay.parts[h.child], lay.parts[h.parent]
+    assert h.share[h.child_pivot] == 0.0 and 0.0 <= h.share.min() and h.share.max() <= 1.0
+    assert h.share.max() > 0.5  # the points at the pivot screw
+    a = np.array([[1.1, 0.05, 0.0], [0.0, 0.95, 0.1], [0.02, 0.0, 1.05]])
+    t = np.array([0.01, 0.0, -0.02])
+    disp = field.displacements(cages @ a.T + t - cages)  # every cage on one affine map: exact, no seam
+    np.testing.assert_allclose(child.points + disp[h.child], child.points @ a.T + t, atol=1e-9)
+    on_parent = np.zeros_like(cages)  # only the parent's cages move: the child follows it at the hinge only
+    for m in parent.piece_rows:
+        on_parent[m] = cages[m] @ a.T + t - cages[m]
+    moved = compose(lay, field.displacements(on_parent))[0]
+    pivot = parent.points[h.parent_pivot]
+    expected = (h.share[:, None] * (child.points @ a.T + t - child.points)
+                + (1 - h.share)[:, None] * (pivot @ a.T + t - pivot))
+    (link, k), rows = next(iter(child.visual_rows.items()))
+    np.testing.assert_allclose(moved.links[link].visuals[k].mesh.vertices - child.points[rows], expected[rows],
+                               atol=1e-9)

@@ -18,6 +18,9 @@ from artiaug.decompose.convex import (
     sample_surface,
 )
 from artiaug.decompose.correspond import Box, best_mirror, majority, own_piece, part_label, transfer
+from artiaug.demo import make_demo_asset
+from artiaug.demo.texture import write_texture
+from artiaug.generate import member_limits
 from artiaug.ingest import parts
 from artiaug.io.dataset import load_object
 from artiaug.io.pieces import (
@@ -29,7 +32,7 @@ from artiaug.io.pieces import (
     write_object_pieces,
 )
 from artiaug.io.workfolder import read_json
-from artiaug.pipeline import body_links, convert, link_pieces
+from artiaug.pipeline import _pose, body_links, convert, link_pieces
 from artiaug.simready import Hull
 from artiaug.validate.run import geom_contacts, load_mujoco, movable_joints, validate_asset
 
@@ -282,3 +285,34 @@ def test_outer_samples_give_laptop_lids_the_same_frame_share(shared_dataset: Pat
             share[oid, name] = float((labels[mesh.face_visual[face]] == "screen_frame").mean())
     assert abs(share["10098", "whole"] - share["11854", "whole"]) > 0.2
     assert abs(share["10098", "outer"] - share["11854", "outer"]) < 0.05
+
+
+def test_a_part_stored_at_another_angle_is_posed_back_and_its_limits_counted_from_there(tmp_path):
+    """Objects store parts at their own rest angles (one laptop shut, another open): the other object's
+    part is compared where it matches the reference's rest, and its limits are counted from there."""
+    rng = np.random.default_rng(4)
+    asset = make_demo_asset("Eyeglasses", rng, write_texture(tmp_path / "t.png", rng))
+    other = asset.reposed("joint_0", 0.6)  # the same glasses stored with one leg folded by 0.6 rad
+    assert np.allclose(other.link_transforms({"joint_0": 0.2})["link_0"],
+                       asset.link_transforms({"joint_0": 0.8})["link_0"])
+    joint = asset.joint("joint_0")
+    assert (other.joint("joint_0").lower, other.joint("joint_0").upper) == (joint.lower - 0.6, joint.upper - 0.6)
+
+    def samples(a, links):
+        return np.concatenate([sample_surface(link_mesh(a, n).vertices, link_mesh(a, n).faces, 1500,
+                                              np.random.default_rng(1))[0] for n in links if a.links[n].visuals])
+
+    tree = parts(asset)
+    root_links, leg = tree[0].links, next(p for p in tree if p.top == "link_0")
+    ref_box, other_box = Box.around(samples(asset, root_links)), Box.around(samples(other, root_links))
+    found = _pose(ref_box.normalise(samples(asset, leg.links)), other, samples(other, leg.links), "link_0", {},
+                  other_box, np.ones(3))
+    assert found == pytest.approx(-0.6, abs=0.05)
+    untouched = _pose(ref_box.normalise(samples(asset, ["link_1"])), other, samples(other, ["link_1"]), "link_1",
+                      {}, other_box, np.ones(3))
+    assert untouched == 0.0  # the other leg is stored as the reference's is
+    group = {"matches": {"a": [p.top for p in tree], "b": [p.top for p in tree]}}
+    names, limits = member_limits({"a": asset, "b": other}, group, "a", ["a", "b"], {},
+                                  {"b": {"link_0": found}})
+    k = names.index("joint_0")
+    assert limits[1, k] == pytest.approx(limits[0, k], abs=0.05)  # the same range, from the same rest

@@ -128,3 +128,38 @@ def test_sampled_pieces_are_thickened_by_a_share_of_the_diagonal_not_a_fixed_len
     demo = make_demo_asset("Scissors", rng, write_texture(tmp_path / "t.png", rng))
     assert piece_thickness(settings, demo) == pytest.approx(settings.decompose.min_thickness * demo.bbox_diagonal())
     assert piece_thickness(settings, demo) < 1e-3 < settings.decompose.min_thickness  # a share, not 2 mm
+
+
+def _lid(sunk: float) -> tuple[Asset, list, list[str]]:
+    """A lid lying ``sunk`` metres deep in its base, at the lower stop of a hinge behind the base that lifts it."""
+    pieces = [_box((0, 0, -0.03), (0.2, 0.2, 0)), _box((0, 0, -sunk), (0.2, 0.2, 0.01 - sunk))]
+    origin = np.eye(4)
+    origin[:3, 3] = (0.0, -0.05, 0.0)
+    joint = Joint("hinge", "revolute", "base", "lid", origin, np.array([1.0, 0.0, 0.0]), 0.0, np.pi / 2)
+    return Asset("lid", {"base": Link("base"), "lid": Link("lid")}, [joint]), pieces, ["base", "lid"]
+
+
+def test_a_part_resting_at_its_stop_deeper_than_the_reference_settles_where_contact_ends():
+    """The sample's lid sinks 8 mm into its base at rest, its reference's 1 mm: the rest (and the stop with
+    it) moves into the range until the lid lies no deeper than the reference's, and no further."""
+    from artiaug.validate.run import start_depths
+    from artiaug.validate.trim import settle
+
+    reference = start_depths(piece_model(*_lid(0.001)).model, CONFIG)
+    asset, pieces, owner = _lid(0.008)
+    pm = piece_model(asset, pieces, owner)
+    assert excesses(pm.model, CONFIG, reference, sweeps=False)  # the rest check fails
+    settled_asset, moved, settled = settle(asset, pieces, owner, CONFIG, reference)
+    value = settled["hinge"]
+    assert 0.0 < value <= 0.1 * np.pi / 2
+    joint = settled_asset.joint("hinge")
+    assert (joint.lower, joint.upper) == pytest.approx((0.0, np.pi / 2 - value))
+    motion = asset.repose_motion("hinge", value)
+    np.testing.assert_allclose(moved[1].vertices, pieces[1].vertices @ motion[:3, :3].T + motion[:3, 3])
+    np.testing.assert_allclose(moved[0].vertices, pieces[0].vertices)
+    after = piece_model(settled_asset, moved, owner).model
+    data = mujoco.MjData(after)
+    mujoco.mj_kinematics(after, data)
+    assert not excesses(after, CONFIG, reference, 0.5 * CONFIG.tolerance * _diagonal(after, data), sweeps=False)
+    shy, _, _ = settle(asset, pieces, owner, CONFIG, reference, steps=20)  # a finer step stops no later
+    assert shy.joint("hinge").upper >= joint.upper

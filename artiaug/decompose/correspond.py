@@ -110,6 +110,33 @@ def best_mirror(reference: np.ndarray, target: np.ndarray, prefer_identity: floa
     return MIRRORS[best] if costs[best] < (1 - prefer_identity) * costs[0] else MIRRORS[0]
 
 
+def best_pose(reference: np.ndarray, candidates: list[np.ndarray], rest: int, mirror: np.ndarray,
+              prefer_rest: float = 0.1, limit: int = 512) -> int:
+    """Index of the candidate pose of a part that best overlays the reference's part at rest.
+
+    PartNet-Mobility stores each object at its own rest angle: one bucket's handle
+    up, another's folded down the side; one laptop shut, another open. Comparing
+    shapes across such objects compares poses, and a deformation fitted across
+    them learns to turn the part. So the other object's part is compared in the
+    state closest to the reference's rest.
+
+    Args:
+        reference: (R, 3) samples of the reference's part at rest, normalised by the box of
+            its object's root part (which no joint moves).
+        candidates: per joint value tried, (N, 3) samples of the other object's part posed,
+            normalised by the box of the other's root part.
+        rest: the index of the candidate at the stored pose (0), kept unless another is better
+            by more than ``prefer_rest`` (a share of its overlay distance).
+        mirror: (3,) axis signs that overlay the other object's root part on the reference's
+            (:func:`best_mirror`), applied to every candidate.
+    """
+    rng = np.random.default_rng(0)
+    a = reference[rng.permutation(len(reference))[:limit]]
+    costs = [overlay_distance(a, points[rng.permutation(len(points))[:limit]] * mirror) for points in candidates]
+    best = int(np.argmin(costs))
+    return best if costs[best] < (1 - prefer_rest) * costs[rest] else rest
+
+
 def refine_affine(reference: np.ndarray, target: np.ndarray, rounds: int = 8, damping: float = 0.01,
                   limit: int = 1024) -> np.ndarray:
     """(N, 3) ``target`` moved by the affine map that best overlays it on ``reference`` (ICP).

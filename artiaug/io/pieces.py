@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import os
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -145,7 +145,10 @@ class PairCorrespondence:
             that keeps every counterpart non-empty.
         transforms: (M, 4, 4) map from ``other``'s object frame at rest to the handedness
             in which its part best matches the reference's (an axis reflection about
-            the centre of the part's box; the identity for most pairs).
+            the centre of the part's box; the identity for most pairs), after the motion that
+            poses the other's part as the reference's is at rest.
+        poses: (M,) the value of the joint above each piece's counterpart part in ``other`` at
+            which it was taken (radians or metres; 0 for the stored pose and the root part).
     """
 
     reference: str
@@ -154,6 +157,7 @@ class PairCorrespondence:
     indices: list[np.ndarray]
     primary: np.ndarray
     transforms: np.ndarray
+    poses: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def counterpart(self, samples: np.ndarray, m: int) -> np.ndarray:
         """(n_m, 3) the counterpart of piece ``m`` among ``other``'s ``samples``, in the reference's handedness."""
@@ -168,14 +172,18 @@ def write_correspondence(work: Path, item: PairCorrespondence) -> Path:
     save_npz(path, pieces=item.pieces,
              indices=np.concatenate(item.indices) if item.indices else np.zeros(0, dtype=np.int64),
              offsets=np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64), primary=item.primary,
-             transforms=item.transforms)
+             transforms=item.transforms, poses=item.poses)
     return path
 
 
 def read_correspondence(work: Path, reference: str, other: str) -> PairCorrespondence:
     """Read ``correspondence/<reference>/<other>.npz`` under ``work``."""
-    data = load_npz(Path(work) / CORRESPONDENCE_DIR / reference / f"{other}.npz")
+    path = Path(work) / CORRESPONDENCE_DIR / reference / f"{other}.npz"
+    data = load_npz(path)
+    if "poses" not in data:
+        raise ArtiaugError("correspondence written by an older artiaug (no part poses)", path=path,
+                           fix="rerun 'artiaug decompose' on this work folder")
     off = data["offsets"]
     return PairCorrespondence(reference, other, data["pieces"],
                               [data["indices"][off[i]:off[i + 1]] for i in range(len(off) - 1)], data["primary"],
-                              data["transforms"])
+                              data["transforms"], data["poses"])

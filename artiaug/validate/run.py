@@ -286,12 +286,13 @@ def start_depths(model, config: ValidateConfig) -> StartDepths:
 
 
 def excesses(model, config: ValidateConfig, reference: StartDepths | None = None,
-             margin: float = 0.0) -> list[Excess]:
+             margin: float = 0.0, sweeps: bool = True) -> list[Excess]:
     """Every contact, over every sweep of every joint, deeper than its allowance plus ``margin`` metres.
 
     A sweep state is measured against its starting pose (:class:`_Baseline`); with a
     ``reference``, each starting pose is also measured against the reference's
-    depth of the same pair in the same starting pose.
+    depth of the same pair in the same starting pose. Without ``sweeps``, only the
+    starting poses are measured.
     """
     import mujoco
 
@@ -306,6 +307,8 @@ def excesses(model, config: ValidateConfig, reference: StartDepths | None = None
                 allowed = theirs.get(pair_key(model, pair), 0.0)
                 if contact.depth > allowed + margin:
                     found.append(Excess(contact, allowed, base, j.name, j.rest, label, start=True))
+        if not sweeps:
+            continue
         baseline = _Baseline.of(model, contacts)
         for value in j.values(config.steps):
             q = base.copy()
