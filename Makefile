@@ -34,7 +34,14 @@ bench: venv
 	$(BIN)/python tests/benchmarks/bench_deform.py --data $(SHARED) --seed 1 --out tests/benchmarks/results/deform-seed1.json
 	$(BIN)/python tests/benchmarks/bench_augment.py --data $(SHARED) --out tests/benchmarks/results/augment.json
 	$(BIN)/python tests/benchmarks/bench_originals.py --data $(SHARED) --out tests/benchmarks/results/originals.json
-	$(BIN)/python tests/benchmarks/bench_correct.py --data $(SHARED) --out tests/benchmarks/results/correct.json
+	$(BIN)/python tests/benchmarks/bench_correct.py --data $(SHARED) --seed 1 --out tests/benchmarks/results/correct.json
+	for h in 0 0.02 0.05; do \
+	  $(BIN)/python tests/benchmarks/bench_correct.py --data $(SHARED) --categories Scissors,Laptop,Bucket --demo "" \
+	    --methods ours --seed 0 --set hinge=$$h --work work/bench-hinge --out tests/benchmarks/results/hinge-$$h.json; \
+	done
+	$(BIN)/python tests/benchmarks/bench_gradients.py --data $(SHARED) --work work/bench-hinge \
+	  --out tests/benchmarks/results/gradients.json
+	$(BIN)/python tests/benchmarks/bench_augment.py --data $(SHARED) --category Bucket --out tests/benchmarks/results/augment-Bucket.json
 	for c in Laptop Bucket; do \
 	  $(BIN)/artiaug evaluate $(SHARED) --category $$c --per-shape 40 --out work/evaluate/$$c --work work/evaluate/work-$$c && \
 	  cp work/evaluate/$$c/evaluation.json tests/benchmarks/results/evaluate-$$c.json && \

@@ -31,6 +31,7 @@ import numpy as np
 from artiaug.asset import Asset
 from artiaug.compose import Layout, PieceField, compose, layout, piece_field, scaling_displacements
 from artiaug.correct import Corrector
+from artiaug.decompose.correspond import MIN_COUNTERPART
 from artiaug.deform.fit import count_inverted, fit_coefficients, prepare_piece, triangle_quality
 from artiaug.errors import ArtiaugError
 from artiaug.ingest import parts
@@ -284,6 +285,10 @@ def sync(work: Path, members: list[str], config: SyncConfig | None = None, *, we
                             for j, m in enumerate(corr.pieces)}
             for j, m in enumerate(corr.pieces):
                 target = prepared[m].frame.to_unit(corr.counterpart(items[other].samples, j))
+                if len(target) < MIN_COUNTERPART:  # no deformation towards this member for this piece
+                    log.warning("%s -> %s: piece %d has %d counterpart points; left undeformed towards it "
+                                "(rerun 'artiaug decompose' on this work folder)", ref, other, int(m), len(target))
+                    continue
                 y[i, m] = fit_coefficients(prepared[m], bases[m], target, config.fit_rounds, config.fit_ridge,
                                             points=2048)
         joints, limits = member_limits(assets, group, ref, members, mirrors, poses)

@@ -9,6 +9,7 @@ command, corpus, seed and losses beside it.
 
 from __future__ import annotations
 
+import logging
 import sys
 import tempfile
 import time
@@ -18,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from artiaug.decompose.correspond import MIN_COUNTERPART
 from artiaug.deform.network import BasisNetwork, NetworkConfig, load_checkpoint, save_checkpoint, select_device
 from artiaug.deform.train import TrainConfig, mean_fit, prepare_pairs, train
 from artiaug.io.pieces import read_correspondence, read_object_pieces
@@ -28,6 +30,8 @@ from artiaug.simready import Hull
 PRETRAINED = Path(__file__).parent / "deform" / "weights" / "pretrained.pt"
 MODEL_FILE = "bases.pt"
 TRAIN_FILE = "train.json"
+
+log = logging.getLogger(__name__)
 
 Progress = Callable[[int, float], None]
 Pairs = list[tuple[Hull, np.ndarray]]
@@ -54,7 +58,12 @@ def category_pairs(work: Path, members: list[str] | None = None) -> Pairs:
         corr = read_correspondence(work, ref, other)
         samples = items[other].samples
         for m, piece_index in enumerate(corr.pieces):
-            pairs.append((items[ref].pieces[int(piece_index)], corr.counterpart(samples, m)))
+            target = corr.counterpart(samples, m)
+            if len(target) < MIN_COUNTERPART:
+                log.warning("%s -> %s: piece %d has %d counterpart points; left out of training (rerun "
+                            "'artiaug decompose' on this work folder)", ref, other, int(piece_index), len(target))
+                continue
+            pairs.append((items[ref].pieces[int(piece_index)], target))
     return pairs
 
 

@@ -447,7 +447,8 @@ def _transfers(group: Group, assets: dict[str, Asset], items: dict[str, ObjectPi
                     continue
                 posed, motion = _posed_part(assets[other], o.samples[theirs], top, state)
                 hulls = [r.pieces[i] for i in ids]
-                ref_points = Box.around(r.samples[own]).normalise(r.samples[own])
+                ref_box = Box.around(r.samples[own])
+                ref_points = ref_box.normalise(r.samples[own])
                 other_box = Box.around(posed)
                 other_points = other_box.normalise(posed)
                 mirror = best_mirror(ref_points, other_points)
@@ -456,7 +457,8 @@ def _transfers(group: Group, assets: dict[str, Asset], items: dict[str, ObjectPi
                 reflect[:3, :3] = np.diag(mirror)
                 reflect[:3, 3] = other_box.centre - mirror * other_box.centre
                 labels = own_piece(r.samples[own], hulls)
-                there = transfer(ref_points, labels, len(hulls), other_points, config.min_points)
+                there = transfer(ref_points, labels, len(hulls), other_points, config.min_points,
+                                 [ref_box.normalise(h.vertices) for h in hulls])
                 for m in range(len(hulls)):
                     mine = majority(r.sample_labels[own], np.flatnonzero(labels == m))
                     counterpart = majority(o.sample_labels[theirs], there.indices[m])

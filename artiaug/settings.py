@@ -76,7 +76,7 @@ class Settings:
     per_shape: int = 40
     seed: int = 0
     blend: float = 0.1
-    hinge: float = 0.05
+    hinge: float = 0.02
     min_quality: float = 0.05
     max_redraws: int = 10
     sheet: int = 15

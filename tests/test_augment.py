@@ -154,3 +154,51 @@ def test_correct_repairs_what_sampling_without_correction_rejected(augmented, tm
             assert new["corrected"] or new["failed"] != ["sweep"]  # every rejection by contact was corrected
             assert Path(new["path"]).is_dir() and (Path(new["path"]).parent.name == "rejected") != new["passed"]
     assert sum(s["passed"] for s in after) >= sum(s["passed"] for s in before)
+
+
+def test_a_piece_one_object_models_inside_another_part_runs_through_every_stage(tmp_path: Path, monkeypatch):
+    """One object carries a piece buried inside its fixed blade (a screw modelled inside the blade): no
+    outer surface sample lies on it, and the other objects have nothing of its kind. Decompose still
+    gives it a counterpart in every other object, and every later stage runs."""
+    from artiaug import pipeline
+    from artiaug.decompose.correspond import own_piece
+    from artiaug.io.pieces import read_correspondence
+    from artiaug.simready import convex_hull
+
+    original = pipeline._object_pieces
+    buried: dict[str, int] = {}
+
+    def with_a_screw(asset, found, config):
+        item = original(asset, found, config)
+        if asset.object_id == "scissors_000":  # inside the biggest piece (a blade slab), away from its faces
+            host = max(range(len(item.pieces)), key=lambda m: np.ptp(item.pieces[m].vertices, axis=0).prod())
+            vertices = item.pieces[host].vertices
+            centre, extent = vertices.mean(axis=0), np.ptp(vertices, axis=0)
+            corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * 0.02 * extent
+            screw = convex_hull(centre + corners, 1e-6)
+            on_link = item.sample_link == item.piece_link[host]
+            hulls = [h for h, k in zip(item.pieces, item.piece_link, strict=True) if k == item.piece_link[host]]
+            assert (own_piece(item.samples[on_link], [*hulls, screw]) != len(hulls)).all()  # no sample on it
+            item.pieces.append(screw)
+            item.piece_link = np.append(item.piece_link, item.piece_link[host])
+            buried[asset.object_id] = len(item.pieces) - 1
+        return item
+
+    monkeypatch.setattr(pipeline, "_object_pieces", with_a_screw)
+    settings = tmp_path / "tiny.toml"
+    settings.write_text(TINY)
+    args = ["augment", "--category", "Scissors", "--out", str(tmp_path / "out"), "--work", str(tmp_path / "work"),
+            "--settings", str(settings), "--device", "cpu"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert buried, "the screw was never added"
+    decomposed = json.loads((tmp_path / "work" / "decompose.json").read_text())
+    pairs = [t for t in decomposed["transfers"] if t["reference"] == "scissors_000"]
+    assert pairs
+    for t in pairs:
+        corr = read_correspondence(tmp_path / "work", t["reference"], t["other"])
+        screw = list(corr.pieces).index(buried["scissors_000"])
+        assert screw in t["empty"] and screw in t["flagged"]  # no surface to match, so nothing matched it
+        assert all(len(i) >= 16 for i in corr.indices)  # yet no counterpart is empty
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert any(s["passed"] for s in report["samples"] if s["reference"] == "scissors_000")

@@ -234,6 +234,22 @@ def test_transfer_tops_up_a_piece_with_no_counterpart():
     assert len(result.indices[1]) == 16 and (target[result.indices[1], 0] > 0.4).all()
 
 
+def test_a_piece_buried_inside_its_part_still_gets_a_counterpart():
+    """A piece with no outer surface (a button modelled inside the casing) has no reference sample on it:
+    its hull's vertices stand for it, so its counterpart is the other part's surface nearest to it."""
+    rng = np.random.default_rng(1)
+    ref = rng.uniform(-1, 1, (500, 3))
+    labels = np.zeros(len(ref), dtype=np.int64)  # every sample on piece 0; piece 1 has none
+    button = rng.uniform(0.2, 0.3, (8, 3))
+    target = rng.uniform(-1, 1, (400, 3))
+    bare = transfer(ref, labels, 2, target, min_points=16)
+    assert len(bare.indices[1]) == 0  # without anchors nothing stands for it
+    result = transfer(ref, labels, 2, target, min_points=16, anchors=[ref[:8], button])
+    assert result.primary[1] == 0 and result.flagged == [1] and len(result.indices[1]) == 16
+    near = np.linalg.norm(target[result.indices[1]] - 0.25, axis=1)
+    assert near.max() < np.sort(np.linalg.norm(target - 0.25, axis=1))[40]
+
+
 def test_own_piece_and_labels():
     cube = trimesh.creation.box(bounds=[[0, 0, 0], [1, 1, 1]])
     left = Hull(np.asarray(cube.vertices), np.asarray(cube.faces))

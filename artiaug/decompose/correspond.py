@@ -24,6 +24,11 @@ from artiaug.simready import Hull
 _PART_SUFFIX = re.compile(r"(-\d+)?(\.\d+)?$")
 
 
+MIN_COUNTERPART = 4
+"""Fewest points a counterpart must have to be fitted; :func:`transfer` tops every piece up to more, so
+only a correspondence written by hand or damaged falls short, and the pair is then left out with a warning."""
+
+
 def part_label(visual_name: str | None) -> str | None:
     """PartNet-Mobility part name of a ``<visual name>``: ``blade-5`` and ``blade-5.2`` -> ``blade``."""
     return None if visual_name is None else _PART_SUFFIX.sub("", visual_name)
@@ -169,7 +174,7 @@ def refine_affine(reference: np.ndarray, target: np.ndarray, rounds: int = 8, da
 
 
 def transfer(reference: np.ndarray, reference_piece: np.ndarray, pieces: int, target: np.ndarray,
-             min_points: int = 16) -> Transfer:
+             min_points: int = 16, anchors: list[np.ndarray] | None = None) -> Transfer:
     """Carry the pieces of a part onto another part, through their normalised surface samples.
 
     Args:
@@ -178,10 +183,14 @@ def transfer(reference: np.ndarray, reference_piece: np.ndarray, pieces: int, ta
         pieces: number of pieces M of the reference part.
         target: (N, 3) normalised (and mirrored) surface samples of the other part.
         min_points: smallest counterpart before it is topped up.
+        anchors: per piece, (V_m, 3) normalised points that stand for it where no reference
+            sample lies on it (its hull's vertices: a piece buried inside another part has no
+            outer surface).
 
     Each target sample goes to the piece of its nearest reference sample; a
     piece left with fewer than ``min(min_points, N)`` samples gets the target
-    samples nearest to its own reference samples.
+    samples nearest to its own reference samples (or its anchors), so no
+    counterpart is empty while the target is not.
     """
     from scipy.spatial import cKDTree
 
@@ -194,6 +203,8 @@ def transfer(reference: np.ndarray, reference_piece: np.ndarray, pieces: int, ta
         own = np.flatnonzero(best == m)
         if len(own) < top_up:
             mine = reference[reference_piece == m]
+            if not len(mine) and anchors is not None:
+                mine = anchors[m]
             if len(mine):
                 near = np.argsort(cKDTree(mine).query(target)[0])[:top_up]
                 own = np.union1d(own, near)

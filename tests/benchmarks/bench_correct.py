@@ -7,9 +7,12 @@ driven dynamics, PyBullet), the same joint-limit treatment and the same
 attempt cap. Records attempts, first-try validity and validity after
 correction (of attempts), rejections by check, correction time per sample
 (median and 95th percentile, over all attempts and over the corrected ones),
-the Chamfer distance each correction moved its sample, APD, and the share of
-the reference's joint range each accepted sample keeps. Categories without a
-settings file run on the defaults: nothing was tuned on them.
+the Chamfer distance each correction moved its sample, APD, the width of each
+accepted sample's joint ranges over its reference's (``range_kept``: sampled
+limits differ from the reference's by design) and the share of its own drawn
+range that trimming and settling left it (``drawn_range_kept``). Categories
+without a settings file run on the defaults: nothing was tuned on them; the
+``--demo`` categories (Eyeglasses) run on the built-in demo objects.
 """
 
 from __future__ import annotations
@@ -42,6 +45,8 @@ def _method(records: list) -> dict:
     accepted = [r for r in records if r.passed]
     corrected = [r for r in records if r.corrected]
     kept = [v for r in accepted for v in r.range_kept.values()]
+    # what trimming and settling gave up of each accepted sample's own drawn range
+    drawn = [1.0 - r.trimmed.get(j, 0.0) for r in accepted for j in r.range_kept]
     return {
         "attempts": attempts,
         "accepted": len(accepted),
@@ -58,6 +63,8 @@ def _method(records: list) -> dict:
         if any(r.first_try for r in records) else None,
         "range_kept": _spread(kept),
         "range_kept_below_095": sum(v < 0.95 for v in kept),
+        "drawn_range_kept": _spread(drawn),
+        "drawn_range_kept_below_095": sum(v < 0.95 for v in drawn),
     }
 
 
@@ -68,21 +75,41 @@ def main() -> None:
     cli.add_argument("--seed", type=int, default=0)
     cli.add_argument("--work", type=Path, default=Path("work/bench-correct"),
                      help="work folders (kept, so a rerun reuses the decomposition and the fine-tuning)")
+    cli.add_argument("--demo", default="Eyeglasses",
+                     help="categories run on the built-in demo objects (none of them has a settings file)")
+    cli.add_argument("--methods", default=",".join(MODES), help="of " + ", ".join(MODES))
+    cli.add_argument("--update", action="store_true",
+                     help="keep the other categories of an existing --out file (same per-shape and seed)")
+    cli.add_argument("--set", action="append", default=[], metavar="NAME=NUMBER",
+                     help="override a numeric [augment] setting (such as hinge=0), for a measurement of it")
     args = cli.parse_args()
+    overrides = {name: float(value) for name, value in (item.split("=", 1) for item in args.set)}
     result: dict = {"benchmark": __doc__.splitlines()[0], "machine": machine(cpus=os.cpu_count()),
-                    "per_shape": args.per_shape, "seed": args.seed, "categories": {}}
-    for category in args.categories.split(","):
-        settings = replace(load_settings(category), per_shape=args.per_shape, seed=args.seed)
+                    "per_shape": args.per_shape, "seed": args.seed, "overrides": overrides, "categories": {}}
+    if args.update and args.out.is_file():
+        previous = json.loads(args.out.read_text())
+        if (previous.get("per_shape"), previous.get("seed"), previous.get("overrides", {})) == (
+                args.per_shape, args.seed, overrides):
+            result["categories"] = previous["categories"]
+    demo = [c for c in args.demo.split(",") if c]
+    for category in [*(c for c in args.categories.split(",") if c), *demo]:
+        settings = replace(load_settings(category), per_shape=args.per_shape, seed=args.seed, **overrides)
         work = args.work / category
         start = time.perf_counter()
-        ingested = asdict(pipeline.ingest(args.data, category, work / "work"))
+        data = args.data
+        if category in demo:
+            data = work / "demo-data"
+            pipeline.demo_data(data, category, force=True)
+        ingested = asdict(pipeline.ingest(data, category, work / "work"))
         shots, _ = split(ingested, settings.shots)
         fit_shots(work / "work", ingested, shots, settings, "cpu")
         sync(work / "work", shots, settings.sync, seed=settings.seed, device="cpu")
         prepared = time.perf_counter() - start
         folders = {r["object_id"]: Path(r["folder"]) for r in ingested["objects"]}
-        entry: dict = {"settings_file": settings.source, "shots": shots, "prepare_s": round(prepared, 1)}
-        for method, mode in MODES.items():
+        entry: dict = {"settings_file": settings.source, "data": "demo" if category in demo else "shared",
+                       "shots": shots, "prepare_s": round(prepared, 1)}
+        for method in args.methods.split(","):
+            mode = MODES[method]
             t = time.perf_counter()
             records = sample(work / "work", {s: folders[s] for s in shots}, work / method, settings, mode)
             entry[method] = {**_method(records), "seconds": round(time.perf_counter() - t, 1)}

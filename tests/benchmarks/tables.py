@@ -16,21 +16,30 @@ BEGIN, END = "<!-- correction table: tests/benchmarks/tables.py -->", "<!-- end 
 
 def correction_table(path: Path = RESULTS / "correct.json") -> str:
     data = json.loads(path.read_text())
-    rows = ["| category (settings) | method | attempts | first try | after correction | APD x10^2 (accepted) "
-            "| correction s: median of all; median / p95 of corrected | deformation kept by correction, median (min) "
-            "| Chamfer moved, median (share of diagonal) | range kept, median (min) |",
-            "|---|---|---|---|---|---|---|---|---|---|"]
+    asked = data["per_shape"]
+    rows = ["| category (settings) | method | attempts | accepted | first try | after correction "
+            "| APD x10^2 (accepted) | correction s: median of all; median / p95 of corrected "
+            "| deformation kept by correction, median (min) | Chamfer moved, median (share of diagonal) "
+            "| range over the reference's, median (min) | drawn range kept, median (min) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for category, entry in data["categories"].items():
         tuned = "tuned" if entry["settings_file"] else "defaults"
+        if entry.get("data") == "demo":
+            tuned += ", demo objects"
         for method in ("ours", "scaling"):
+            if method not in entry:
+                continue
             m = entry[method]
             spent, every = m["correct_s_corrected"], m["correct_s_all"]
             kept, share, moved = m["range_kept"], m["correction_retreat_scale"], m["correction_chamfer"]
-            rows.append(f"| {category} ({tuned}) | {method} | {m['attempts']} | {m['first_try_validity']:.1%} "
+            drawn = m.get("drawn_range_kept", {})
+            rows.append(f"| {category} ({tuned}) | {method} | {m['attempts']} "
+                        f"| {m['accepted']} of {asked * len(entry['shots'])} | {m['first_try_validity']:.1%} "
                         f"| **{m['validity_after_correction']:.1%}** | {m['apd_x100_accepted_mean']:.4f} "
                         f"| {every.get('median', 0):.2f}; {spent.get('median', 0):.2f} / {spent.get('p95', 0):.2f} "
                         f"| {share.get('median', 1):.2f} ({share.get('min', 1):.2f}) | {moved.get('median', 0):.3f} "
-                        f"| {kept.get('median', 0):.2f} ({kept.get('min', 0):.2f}) |")
+                        f"| {kept.get('median', 0):.2f} ({kept.get('min', 0):.2f}) "
+                        f"| {drawn.get('median', 0):.2f} ({drawn.get('min', 0):.2f}) |")
     return "\n".join(rows)
 
 
