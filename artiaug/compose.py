@@ -287,6 +287,11 @@ def _operator(points: np.ndarray, ids: list[int], weights: np.ndarray, cages: np
                              shape=(len(points), columns))
 
 
+def parent_part(lay: Layout, child: int) -> int | None:
+    """The index of the part whose children include part ``child`` (``None`` for the root part)."""
+    return next((p for p, q in enumerate(lay.parts) if child in q.part.children), None)
+
+
 def hinge_share(lay: Layout, child: int, radius: float) -> np.ndarray:
     """(N_child,) how much each point of revolute child part ``child`` follows its parent's field:
     exp(-(a / r)^2) exp(-(b / r)^2), with a the distance to the joint axis, b the distance bound
@@ -298,7 +303,7 @@ def hinge_share(lay: Layout, child: int, radius: float) -> np.ndarray:
     """
     pp = lay.parts[child]
     joint = lay.asset.joint(pp.part.joint) if pp.part.joint else None
-    parent = next((p for p, q in enumerate(lay.parts) if child in q.part.children), None)
+    parent = parent_part(lay, child)
     share = np.zeros(len(pp.points))
     if joint is None or joint.type not in ("revolute", "continuous") or parent is None or radius <= 0:
         return share
@@ -338,7 +343,8 @@ def piece_field(lay: Layout, cages: np.ndarray, faces: np.ndarray, blend: float 
         weights = blend_weights(pp.points, [lay.pieces[m] for m in ids], blend * float(np.linalg.norm(span)))
         share = hinge_share(lay, c, radius)
         if share.any():
-            parent = next(p for p, q in enumerate(lay.parts) if c in q.part.children)
+            parent = parent_part(lay, c)
+            assert parent is not None  # a share needs a parent (see hinge_share)
             up = sorted(lay.parts[parent].piece_rows)
             rows = lay.parts[parent].points
             up_span = rows.max(axis=0) - rows.min(axis=0)

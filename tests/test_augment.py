@@ -29,16 +29,23 @@ max_pairs = 16
 """
 
 
-@pytest.fixture(scope="module")
-def augmented(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path, str]:
-    root = tmp_path_factory.mktemp("augment")
+def _augment_tiny(root: Path) -> str:
+    """``augment`` on the demo Scissors with :data:`TINY` settings, into ``root/out`` and ``root/work``;
+    its output."""
     settings = root / "tiny.toml"
     settings.write_text(TINY)
     args = ["augment", "--category", "Scissors", "--out", str(root / "out"), "--work", str(root / "work"),
             "--settings", str(settings), "--device", "cpu"]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
-    return root, root / "out", root / "work", result.output
+    return result.output
+
+
+@pytest.fixture(scope="module")
+def augmented(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path, str]:
+    root = tmp_path_factory.mktemp("augment")
+    output = _augment_tiny(root)
+    return root, root / "out", root / "work", output
 
 
 def test_augment_writes_validated_textured_samples(augmented):
@@ -185,12 +192,7 @@ def test_a_piece_one_object_models_inside_another_part_runs_through_every_stage(
         return item
 
     monkeypatch.setattr(pipeline, "_object_pieces", with_a_screw)
-    settings = tmp_path / "tiny.toml"
-    settings.write_text(TINY)
-    args = ["augment", "--category", "Scissors", "--out", str(tmp_path / "out"), "--work", str(tmp_path / "work"),
-            "--settings", str(settings), "--device", "cpu"]
-    result = runner.invoke(app, args)
-    assert result.exit_code == 0, result.output
+    _augment_tiny(tmp_path)
     assert buried, "the screw was never added"
     decomposed = json.loads((tmp_path / "work" / "decompose.json").read_text())
     pairs = [t for t in decomposed["transfers"] if t["reference"] == "scissors_000"]
