@@ -25,33 +25,33 @@ test-all: venv
 	$(BIN)/python -m pytest -q -m "slow or not slow"
 
 lint: venv
-	$(BIN)/ruff check artiaug tests
+	$(BIN)/ruff check artiaug tests benchmarks
 
 bench: venv
-	$(BIN)/python tests/benchmarks/bench_foundation.py --data $(SHARED) --out tests/benchmarks/results/foundation.json
-	$(BIN)/python tests/benchmarks/bench_decompose.py --data $(SHARED) --out tests/benchmarks/results/decompose.json
-	$(BIN)/python tests/benchmarks/bench_deform.py --data $(SHARED) --out tests/benchmarks/results/deform.json
-	$(BIN)/python tests/benchmarks/bench_deform.py --data $(SHARED) --seed 1 --out tests/benchmarks/results/deform-seed1.json
-	$(BIN)/python tests/benchmarks/bench_augment.py --data $(SHARED) --out tests/benchmarks/results/augment.json
-	$(BIN)/python tests/benchmarks/bench_originals.py --data $(SHARED) --out tests/benchmarks/results/originals.json
-	$(BIN)/python tests/benchmarks/bench_correct.py --data $(SHARED) --seed 1 --out tests/benchmarks/results/correct.json
+	$(BIN)/python benchmarks/bench_foundation.py --data $(SHARED) --out benchmarks/results/foundation.json
+	$(BIN)/python benchmarks/bench_decompose.py --data $(SHARED) --out benchmarks/results/decompose.json
+	$(BIN)/python benchmarks/bench_deform.py --data $(SHARED) --out benchmarks/results/deform.json
+	$(BIN)/python benchmarks/bench_deform.py --data $(SHARED) --seed 1 --out benchmarks/results/deform-seed1.json
+	$(BIN)/python benchmarks/bench_augment.py --data $(SHARED) --out benchmarks/results/augment.json
+	$(BIN)/python benchmarks/bench_originals.py --data $(SHARED) --out benchmarks/results/originals.json
+	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --seed 1 --out benchmarks/results/correct.json
 	for h in 0 0.02 0.05; do \
-	  $(BIN)/python tests/benchmarks/bench_correct.py --data $(SHARED) --categories Scissors,Laptop,Bucket --demo "" \
-	    --methods ours --seed 0 --set hinge=$$h --work work/bench-hinge --out tests/benchmarks/results/hinge-$$h.json; \
+	  $(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --categories Scissors,Laptop,Bucket --demo "" \
+	    --methods ours --seed 0 --set hinge=$$h --work work/bench-hinge --out benchmarks/results/hinge-$$h.json; \
 	done
-	$(BIN)/python tests/benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --work work/bench-hinge \
-	  --out tests/benchmarks/results/correct-seed0.json
-	$(BIN)/python tests/benchmarks/bench_correct.py --data $(SHARED) --categories Scissors,Laptop,Bucket --demo "" \
-	  --methods ours --seed 0 --set correct.aim=1.0 --work work/bench-hinge --out tests/benchmarks/results/aim-1.0.json
-	$(BIN)/python tests/benchmarks/bench_appearance.py --data $(SHARED) --out tests/benchmarks/results/appearance.json
-	$(BIN)/python tests/benchmarks/bench_categories.py --data $(SHARED) --out tests/benchmarks/results/categories.json
-	$(BIN)/python tests/benchmarks/bench_gradients.py --data $(SHARED) --work work/bench-hinge \
-	  --out tests/benchmarks/results/gradients.json
-	$(BIN)/python tests/benchmarks/bench_augment.py --data $(SHARED) --category Bucket --out tests/benchmarks/results/augment-Bucket.json
+	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --work work/bench-hinge \
+	  --out benchmarks/results/correct-seed0.json
+	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --categories Scissors,Laptop,Bucket --demo "" \
+	  --methods ours --seed 0 --set correct.aim=1.0 --work work/bench-hinge --out benchmarks/results/aim-1.0.json
+	$(BIN)/python benchmarks/bench_appearance.py --data $(SHARED) --out benchmarks/results/appearance.json
+	$(BIN)/python benchmarks/bench_categories.py --data $(SHARED) --out benchmarks/results/categories.json
+	$(BIN)/python benchmarks/bench_gradients.py --data $(SHARED) --work work/bench-hinge \
+	  --out benchmarks/results/gradients.json
+	$(BIN)/python benchmarks/bench_augment.py --data $(SHARED) --category Bucket --out benchmarks/results/augment-Bucket.json
 	for c in Laptop Bucket; do \
 	  $(BIN)/artiaug evaluate $(SHARED) --category $$c --per-shape 40 --out work/evaluate/$$c --work work/evaluate/work-$$c && \
-	  cp work/evaluate/$$c/evaluation.json tests/benchmarks/results/evaluate-$$c.json && \
-	  cp work/evaluate/$$c/$$c.md tests/benchmarks/results/evaluate-$$c.md; \
+	  cp work/evaluate/$$c/evaluation.json benchmarks/results/evaluate-$$c.json && \
+	  cp work/evaluate/$$c/$$c.md benchmarks/results/evaluate-$$c.md; \
 	done
 
 augment: venv

@@ -203,7 +203,7 @@ def validate(
     tolerance: Annotated[float, typer.Option(help="Allowed new penetration, fraction of bbox diagonal.")] = 0.01,
     pybullet: Annotated[bool, typer.Option(help="Also load each asset in PyBullet.")] = True,
     sapien: Annotated[bool, typer.Option(help="Also load each asset in SAPIEN 3 (pip install "
-                                              "'artiaug[sapien]').")] = False,
+                                              "'artiaug\\[sapien]').")] = False,
     contacts: Annotated[str, typer.Option(help="geoms (every pair of collision meshes) or bodies (deepest "
                                                "contact per body pair).")] = "geoms",
     reference: Annotated[Path | None, typer.Option(help="The asset these were made from (same links, joints and "

@@ -940,8 +940,9 @@ def write_sheets(out: Path, references: dict[str, Path], records: list[SampleRec
         mine = [r for r in records if r.reference == ref_id][:count]
         try:
             reference = load_object(folder)
-            frame = framing(reference)  # one framing per sheet, so size changes show
-            tiles = [(render(load_object(Path(r.path)), frame=frame), r.passed) for r in mine]
+            samples = [(load_object(Path(r.path)), r.passed) for r in mine]
+            frame = framing(reference, *(s for s, _ in samples))  # one framing per sheet, so size changes show
+            tiles = [(render(s, frame=frame), passed) for s, passed in samples]
             sheet = contact_sheet(render(reference, frame=frame), tiles)
         except (RenderError, ArtiaugError) as exc:
             log.warning("no contact sheet for %s: %s", ref_id, exc)

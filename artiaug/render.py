@@ -43,6 +43,8 @@ def _submeshes(mesh: SurfaceMesh) -> list[tuple[int, np.ndarray]]:
     return [(int(m), np.flatnonzero(mesh.face_materials == m)) for m in np.unique(mesh.face_materials)]
 
 
+FOVY = 45.0
+"""Vertical field of view of the camera, degrees."""
 VIEWS = ((45.0, -25.0), (135.0, -25.0), (250.0, -25.0))
 """(azimuth, elevation) in degrees of the views :func:`appearance_difference` and :func:`part_colours` compare."""
 
@@ -59,6 +61,7 @@ def scene(asset: Asset):
 
     spec = mujoco.MjSpec()
     spec.visual.global_.offwidth, spec.visual.global_.offheight = 1024, 1024
+    spec.visual.global_.fovy = FOVY
     spec.visual.headlight.ambient = [0.45, 0.45, 0.45]
     spec.visual.headlight.diffuse = [0.6, 0.6, 0.6]
     sky = spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
@@ -105,11 +108,27 @@ def scene(asset: Asset):
     return spec
 
 
-def framing(asset: Asset) -> tuple[np.ndarray, float]:
-    """Camera target (3,) and distance (metres) that fit ``asset``'s bounding box in the picture."""
-    vertices = asset.all_vertices()
+def framing(*assets: Asset, azimuth: float = 135.0, elevation: float = -25.0) -> tuple[np.ndarray, float]:
+    """Camera target (3,) and distance (metres) that fit every one of ``assets`` in a picture seen
+    from ``azimuth`` and ``elevation`` (degrees, MuJoCo's free-camera convention).
+
+    The camera looks at the centre of their joint bounding box from the least distance at which
+    every corner of the box falls inside the field of view (:data:`FOVY`; the pictures are
+    square), with a border of 8% of the half-width.
+    """
+    vertices = np.concatenate([a.all_vertices() for a in assets])
     lo, hi = vertices.min(axis=0), vertices.max(axis=0)
-    return (lo + hi) / 2, 1.15 * float(np.linalg.norm(hi - lo))
+    centre = (lo + hi) / 2
+    az, el = np.radians(azimuth), np.radians(elevation)
+    forward = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    up = np.array([-np.sin(el) * np.cos(az), -np.sin(el) * np.sin(az), np.cos(el)])
+    right = np.cross(forward, up)
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]) - centre
+    reach = np.tan(np.radians(FOVY) / 2) / 1.08
+    # a corner c is seen at depth d + c.forward; it fits while |c.right|, |c.up| <= reach x depth
+    lateral = np.maximum(np.abs(corners @ right), np.abs(corners @ up))
+    distance = float(np.max(lateral / reach - corners @ forward))
+    return centre, max(distance, 1e-6)
 
 
 def render(asset: Asset, size: int = 256, azimuth: float = 135.0, elevation: float = -25.0,
@@ -148,7 +167,7 @@ def _render(asset: Asset, size: int, azimuth: float, elevation: float, frame: tu
                           fix="validate the asset first") from exc
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    centre, distance = frame or framing(asset)
+    centre, distance = frame or framing(asset, azimuth=azimuth, elevation=elevation)
     camera = mujoco.MjvCamera()
     camera.lookat[:] = centre
     camera.distance = distance
@@ -179,9 +198,9 @@ def appearance_difference(original: Asset, other: Asset, size: int = 256,
                           views: tuple[tuple[float, float], ...] = VIEWS) -> list[float]:
     """Per view, the mean absolute difference (of 255, over every pixel and channel) between
     pictures of ``original`` and ``other`` at rest, both framed on ``original``."""
-    frame = framing(original)
     out = []
     for azimuth, elevation in views:
+        frame = framing(original, azimuth=azimuth, elevation=elevation)
         a = render(original, size, azimuth, elevation, frame).astype(np.float64)
         b = render(other, size, azimuth, elevation, frame).astype(np.float64)
         out.append(float(np.abs(a - b).mean()))

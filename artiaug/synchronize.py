@@ -41,7 +41,7 @@ class SyncConfig:
             is a fraction of their spread.
         spread: scale of the sampled codes' covariance (1: as fitted). A Gaussian fitted
             to a handful of codes mostly falls between them; 3 reaches beyond the shots,
-            which covers held-out shapes better (see the README's evaluation).
+            which covers held-out shapes better (docs/method.md, sampling).
         ridge: relative Tikhonov weight of the least-squares solves, against rank loss.
         fit_ridge, fit_rounds: ridge weight and matching rounds of the per-piece
             coefficient fits y_m^i that the codes explain (see

@@ -67,7 +67,7 @@ def test_every_converted_object_loads_and_articulates(converted: dict[str, tuple
     passed = sum(r.check("sweep").passed for r in reports)
     assert passed >= 40, f"only {passed}/61 pass the sweep with hull collision (44 measured)"
     # hulls that swallow a neighbouring part at rest (a bucket's handle inside the hull of its body) are
-    # buried parts to the rest check, which no convex-piece original is (tests/benchmarks/results/originals.json)
+    # buried parts to the rest check, which no convex-piece original is (benchmarks/results/originals.json)
     for r in reports:
         assert r.check("rest").passed == (max(r.rest_contacts.values(), default=0.0) <= 0.05), r.path
     # driven, a part reaches both limits wherever the sweep finds nothing in its way
@@ -131,7 +131,7 @@ def test_scissors_with_piece_collision_load_and_pass(scissors_work: tuple[Path, 
 @pytest.mark.parametrize(("category", "floor"), [("Bucket", 0.9), ("Laptop", 0.75)])
 def test_correspondence_part_names_agree(shared_dataset: Path, tmp_path: Path, category: str, floor: float):
     # Laptop stays below 90% (76%) wherever its links are cut into several pieces: the hinge barrel is
-    # named `shaft` on some laptops and is part of the frame, or absent, on others (README, convex pieces)
+    # named `shaft` on some laptops and is part of the frame, or absent, on others (docs/experiments.md, convex pieces)
     ingest(shared_dataset, category, tmp_path)
     summary = decompose(tmp_path)
     for t in summary.transfers:
@@ -141,7 +141,7 @@ def test_correspondence_part_names_agree(shared_dataset: Path, tmp_path: Path, c
 
 @pytest.mark.slow
 def test_piece_collision_passes_at_least_as_often_as_hulls(converted: dict[str, tuple[Path, Path]], tmp_path: Path):
-    # per body pair: the measure under which hull blobs show up as contacts (see the README for both measures)
+    # per body pair: the measure under which hull blobs show up as contacts (both: docs/method.md, validation)
     config = ValidateConfig(contacts="bodies")
     hull = validate([out for _, out in converted.values()], config)
     pieces = validate([convert(source, tmp_path / name) for name, (source, _) in converted.items()],
