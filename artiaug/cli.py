@@ -175,21 +175,33 @@ def convert(
     density: Annotated[float, typer.Option(help="Density for link masses, kg/m^3.")] = 500.0,
     collision: Annotated[str, typer.Option(help="pieces (convex pieces per link) or hull (one per visual).")]
     = "pieces",
-    threshold: Annotated[float, typer.Option(help="CoACD concavity threshold for --collision pieces.")] = 0.05,
-    max_pieces: Annotated[int, typer.Option(min=1, help="Most convex pieces per link.")] = 16,
+    threshold: Annotated[float | None, typer.Option(help="CoACD concavity threshold for --collision pieces "
+                                                         "(default: settings, 0.05).")] = None,
+    max_pieces: Annotated[int | None, typer.Option(min=1, help="Most convex pieces per link "
+                                                              "(default: settings, 16).")] = None,
     refine: Annotated[bool, typer.Option(help="Sweep first, and decompose the links whose pieces collide again "
                                               "finer (threshold 0.02, up to 64 pieces).")] = True,
     trim_limits: Annotated[bool, typer.Option(help="Trim the limits of joints whose parts still pass through each "
                                                    "other to where contact begins (recorded in meta.json).")]
     = False,
+    settings: SettingsOption = None,
 ) -> None:
-    """Write one object back, shape unchanged, as a sim-ready URDF + OBJ folder."""
-    from artiaug.decompose.convex import DecomposeConfig
+    """Write one object back, shape unchanged, as a sim-ready URDF + OBJ folder.
+
+    The decomposition takes the [decompose] table of the settings of the object's category
+    (meta.json model_cat), which --threshold and --max-pieces override.
+    """
+    from dataclasses import replace
+
+    from artiaug.io.dataset import read_meta
+    from artiaug.settings import load_settings
     from artiaug.simready import SimReadyConfig
 
+    decompose = load_settings(str(read_meta(object_dir).get("model_cat", "")), settings).decompose
+    decompose = replace(decompose, threshold=decompose.threshold if threshold is None else threshold,
+                        max_pieces=max_pieces or decompose.max_pieces)
     out = pipeline.convert(object_dir, out_dir, config=SimReadyConfig(density=density), force=force,
-                           collision=collision,
-                           decompose_config=DecomposeConfig(threshold=threshold, max_pieces=max_pieces),
+                           collision=collision, decompose_config=decompose,
                            refine=pipeline.FINE_PIECES if refine else None, trim=trim_limits)
     console.print(f"wrote {out}")
 
@@ -271,22 +283,26 @@ def pretrain(
 def train(
     work: WorkOption = None,
     category: CategoryOption = None,
+    settings: SettingsOption = None,
     weights: Annotated[Path | None, typer.Option(help="Starting weights (default: the shipped ones).")] = None,
-    epochs: Annotated[int, typer.Option(min=1)] = 8,
-    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+    epochs: Annotated[int | None, typer.Option(min=1, help="Epochs (default: settings, 8).")] = None,
+    seed: Annotated[int | None, typer.Option(help="Random seed (default: settings, 0).")] = None,
     device: DeviceOption = "auto",
 ) -> None:
-    """Fine-tune the basis network on the decomposed pieces of a work folder."""
+    """Fine-tune the basis network on the decomposed pieces of a work folder (the settings' [train] table)."""
     from dataclasses import replace
 
     from artiaug.learning import FINE_TUNE, MODEL_FILE, fine_tune
+    from artiaug.settings import load_settings
 
     work = _work(work, category)
+    resolved = load_settings(pipeline.read_ingest(work)["category"], settings)
+    config = replace(FINE_TUNE, epochs=epochs or resolved.train.epochs, lr=resolved.train.lr,
+                     freeze_encoder=resolved.train.freeze_encoder, seed=resolved.seed if seed is None else seed)
     with _epoch_progress("train") as bar:
-        task = bar.add_task("train", total=epochs, loss="-")
-        record = fine_tune(work, weights=weights, config=replace(FINE_TUNE, epochs=epochs, seed=seed),
-                           device=device, progress=lambda e, loss: bar.update(task, completed=e + 1,
-                                                                              loss=f"{loss:.3g}"))
+        task = bar.add_task("train", total=config.epochs, loss="-")
+        record = fine_tune(work, weights=weights, config=config, max_pairs=resolved.train.max_pairs, device=device,
+                           progress=lambda e, loss: bar.update(task, completed=e + 1, loss=f"{loss:.3g}"))
     _training_table("train", record)
     console.print(f"wrote {work / MODEL_FILE}")
 

@@ -24,8 +24,11 @@ affine in θ, these derivatives are exact (see :class:`Kinematics`).
 **The steps.** Gauss-Newton on E, damped towards the smallest change of shape
 (the pieces' mean squared vertex displacement, a quadratic form in the change of θ),
 aiming each excess below the margin (``aim``) so that it crosses it, with a
-step halved until E decreases; it stops when no contact exceeds the
-margin, after ``steps`` iterations, or when no step lowers E. Where that leaves
+step halved until E decreases. Where no halving lowers E (MuJoCo's contact
+normal is not always the penetration direction, so the step can point the
+wrong way), the step follows a forward-difference gradient of E as MuJoCo
+measures it instead (``probe``). It stops when no contact exceeds the margin,
+after ``steps`` iterations, or when neither step lowers E. Where that leaves
 contacts (the code space has a few dimensions, and a deformation far out may
 have no clear shape nearby), the sample retreats along the segment from θ to
 θ = 0, which is the reference itself, its joint ranges going back to the
@@ -74,6 +77,9 @@ class CorrectConfig:
             a step or two instead of approaching it from above (1: aim at the margin itself).
         jam: a sample whose only failure after correction is a part that jams in the driven
             dynamics, on contacts the sweep allows, is corrected once more to ``jam`` x the margin.
+        probe: where no halving of the Gauss-Newton step lowers the energy, step instead along a
+            forward-difference gradient of the energy itself (P + 1 sweeps), probing each
+            parameter by ``probe`` x its unit of shape (0: stop there).
     """
 
     enabled: bool = True
@@ -84,17 +90,18 @@ class CorrectConfig:
     min_share: float = 0.5
     aim: float = 0.5
     jam: float = 0.25
+    probe: float = 1e-2
 
     def __post_init__(self) -> None:
         from artiaug.errors import ArtiaugError
 
         if (self.steps < 0 or not 0.0 <= self.margin < 1.0 or self.damping < 0 or self.retreat < 0
                 or not 0.0 < self.min_share <= 1.0 or not 0.0 <= self.aim <= 1.0
-                or not 0.0 < self.jam <= 1.0):
+                or not 0.0 < self.jam <= 1.0 or self.probe < 0):
             raise ArtiaugError(f"correction steps {self.steps}, margin {self.margin}, damping {self.damping}",
                                element="[correct]",
                                fix="use steps >= 0, 0 <= margin < 1, damping >= 0, retreat >= 0, "
-                                   "0 < min_share <= 1, 0 <= aim <= 1 and 0 < jam <= 1")
+                                   "0 < min_share <= 1, 0 <= aim <= 1, 0 < jam <= 1 and probe >= 0")
 
 
 @dataclass
@@ -318,6 +325,39 @@ class Corrector:
         found = excesses(pm.model, self.validate, self.reference, margin=target)
         return pm, found, float(sum((e.new - target) ** 2 for e in found))
 
+    def _line_search(self, theta: np.ndarray, step: np.ndarray, energy: float,
+                     limits: dict[str, tuple[float, float]], target: float, halvings: int = 6
+                     ) -> tuple[np.ndarray, PieceModel, list[Excess], float] | None:
+        """θ + ``step``, halved until the energy falls below ``energy`` and the family admits it (its
+        own check, dearer, last): the new θ, its model, excesses and energy; None if no halving does."""
+        for _ in range(halvings):
+            trial = theta + step
+            t_pm, t_found, t_energy = self._evaluate(trial, limits, target)
+            if t_energy < energy and self.admissible(trial):
+                return trial, t_pm, t_found, t_energy
+            step = step / 2
+        return None
+
+    def _probe_step(self, theta: np.ndarray, energy: float, limits: dict[str, tuple[float, float]],
+                    target: float) -> np.ndarray:
+        """A step (P,) down the forward-difference gradient of the energy as MuJoCo measures it, in the
+        shape metric, twice as long as would clear the energy were the excesses linear in θ (the
+        line search halves it), so that they cross the margin.
+
+        Used where the contact normals mislead the Gauss-Newton direction: MuJoCo's convex solver
+        does not always return the penetration direction (``benchmarks/results/gradients.json``).
+        Each parameter is probed by ``probe`` x the change of it that moves the shape by one unit of
+        the metric (whose mean diagonal is 1).
+        """
+        metric = self.kinematics.metric
+        h = self.config.probe / np.sqrt(np.diag(metric))
+        grad = np.array([(self._evaluate(theta + h[k] * np.eye(len(theta))[k], limits, target)[2] - energy) / h[k]
+                         for k in range(len(theta))])
+        direction = -np.linalg.solve(metric, grad)
+        slope = float(grad @ direction)
+        # E = sum of squared excesses, linear in θ along the direction: E(t) = E (1 - t/T)^2, T = 2E/-slope
+        return direction * (4.0 * energy / -slope) if slope < 0 else np.zeros_like(theta)
+
     def correct(self, theta: np.ndarray, limits: dict[str, tuple[float, float]],
                 margin: float | None = None) -> Correction:
         """Move ``theta`` (P,) until no contact of the sample with these joint ``limits`` (every limited
@@ -337,15 +377,13 @@ class Corrector:
             residual = np.array([e.new - self.config.aim * target for e in found])
             mu = self.config.damping * max(float((grads**2).sum()) / max(grads.shape[1], 1), 1e-30)
             step = -np.linalg.solve(grads.T @ grads + mu * self.kinematics.metric, grads.T @ residual)
-            for _ in range(6):  # halve until the energy falls (the family's own check, dearer, last)
-                trial = theta + step
-                t_pm, t_found, t_energy = self._evaluate(trial, limits, target)
-                if t_energy < energy and self.admissible(trial):
-                    break
-                step = step / 2
-            else:
+            taken = self._line_search(theta, step, energy, limits, target)
+            if taken is None and self.config.probe > 0:
+                taken = self._line_search(theta, self._probe_step(theta, energy, limits, target),
+                                          energy, limits, target, halvings=8)
+            if taken is None:
                 break
-            theta, pm, found, energy = trial, t_pm, t_found, t_energy
+            theta, pm, found, energy = taken
             history.append(energy)
             steps += 1
         scale = 1.0

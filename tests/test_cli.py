@@ -59,6 +59,30 @@ def test_decompose_takes_the_settings_file_and_flags_over_it(tmp_path: Path):
     assert record["config"]["max_pieces"] == 1 and record["config"]["threshold"] == 0.1
 
 
+def test_convert_and_train_take_the_settings_file_and_flags_over_it(tmp_path: Path):
+    demo, work = tmp_path / "demo", str(tmp_path / "work")
+    assert runner.invoke(app, ["demo-data", str(demo), "--category", "Scissors", "--count", "2"]).exit_code == 0
+    settings = tmp_path / "coarse.toml"
+    settings.write_text("[decompose]\nmax_pieces = 1\nthreshold = 0.2\n[train]\nepochs = 2\nmax_pairs = 3\n")
+    out = tmp_path / "conv"
+    result = runner.invoke(app, ["convert", str(demo / "scissors_000"), str(out), "--settings", str(settings),
+                                 "--no-refine"])
+    assert result.exit_code == 0, result.output
+    config = json.loads((out / "meta.json").read_text())["artiaug"]["decompose"]
+    assert config["max_pieces"] == 1 and config["threshold"] == 0.2
+    assert len(list((out / "textured_objs").glob("*-collision-*.obj"))) == 2  # one piece on each link
+    result = runner.invoke(app, ["convert", str(demo / "scissors_000"), str(out), "--settings", str(settings),
+                                 "--threshold", "0.1", "--force", "--no-refine"])
+    assert result.exit_code == 0, result.output
+    assert json.loads((out / "meta.json").read_text())["artiaug"]["decompose"]["threshold"] == 0.1
+    assert runner.invoke(app, ["ingest", str(demo), "--category", "Scissors", "--work", work]).exit_code == 0
+    assert runner.invoke(app, ["decompose", "--work", work, "--jobs", "1"]).exit_code == 0
+    result = runner.invoke(app, ["train", "--work", work, "--settings", str(settings), "--device", "cpu"])
+    assert result.exit_code == 0, result.output
+    record = json.loads((tmp_path / "work" / "train.json").read_text())
+    assert len(record["epoch_chamfer"]) == 2 and record["pairs"] == 3
+
+
 def test_decompose_without_ingest_names_the_stage(tmp_path: Path):
     result = runner.invoke(app, ["decompose", "--work", str(tmp_path / "nothing")])
     assert result.exit_code == 2 and "artiaug ingest" in " ".join(result.output.split())

@@ -85,6 +85,26 @@ def test_correction_clears_the_sweep_by_moving_the_parameters_only(post, tmp_pat
     assert len(asset.links["body"].visuals) == 2
 
 
+def test_where_the_contact_normals_mislead_the_steps_the_probe_of_the_energy_still_clears(post, monkeypatch):
+    """MuJoCo's contact normal is not always the penetration direction: with every Gauss-Newton
+    direction turned the wrong way, the steps alone stall, and the forward-difference probe of the
+    energy MuJoCo measures clears the sweep."""
+    import artiaug.correct as correct
+
+    lay, displace, params = post
+    exact = correct.depth_gradients
+    monkeypatch.setattr(correct, "depth_gradients", lambda *args: -exact(*args))
+    limits = {"hinge": (-1.5, 0.0)}
+    admissible = lambda theta: bool(np.all(theta > -0.5))  # noqa: E731
+    stalled = Corrector.build(lay, displace, params, CONFIG, 1e-3, CorrectConfig(steps=20, probe=0.0, retreat=0),
+                              admissible=admissible).correct(np.zeros(params), limits)
+    assert not stalled.clear and stalled.iterations == 0
+    probed = Corrector.build(lay, displace, params, CONFIG, 1e-3, CorrectConfig(steps=20, retreat=0),
+                             admissible=admissible).correct(np.zeros(params), limits)
+    assert probed.clear and probed.iterations > 0 and probed.energy[1] == 0.0
+    assert all(b < a for a, b in zip(probed.history, probed.history[1:], strict=False))
+
+
 def test_a_sample_already_clear_is_left_as_it_is(post):
     lay, displace, params = post
     corrector = Corrector.build(lay, displace, params, CONFIG, 1e-3)
