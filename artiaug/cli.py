@@ -25,7 +25,9 @@ from rich.table import Table
 from artiaug import pipeline
 from artiaug.errors import ArtiaugError
 from artiaug.io.workfolder import write_json
+from artiaug.settings import Mode
 from artiaug.validate import ValidateConfig
+from artiaug.validate.report import Contacts
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Generate simulator-ready articulated objects from a few PartNet-Mobility examples.")
@@ -173,7 +175,8 @@ def convert(
     out_dir: Annotated[Path, typer.Argument(help="Folder to write (must not exist unless --force).")],
     force: Annotated[bool, typer.Option(help="Replace an existing output folder.")] = False,
     density: Annotated[float, typer.Option(help="Density for link masses, kg/m^3.")] = 500.0,
-    collision: Annotated[str, typer.Option(help="pieces (convex pieces per link) or hull (one per visual).")]
+    collision: Annotated[pipeline.Collision, typer.Option(help="pieces (convex pieces per link) or hull "
+                                                              "(one per visual).")]
     = "pieces",
     threshold: Annotated[float | None, typer.Option(help="CoACD concavity threshold for --collision pieces "
                                                          "(default: settings, 0.05).")] = None,
@@ -216,7 +219,7 @@ def validate(
     pybullet: Annotated[bool, typer.Option(help="Also load each asset in PyBullet.")] = True,
     sapien: Annotated[bool, typer.Option(help="Also load each asset in SAPIEN 3 (pip install "
                                               "'artiaug\\[sapien]').")] = False,
-    contacts: Annotated[str, typer.Option(help="geoms (every pair of collision meshes) or bodies (deepest "
+    contacts: Annotated[Contacts, typer.Option(help="geoms (every pair of collision meshes) or bodies (deepest "
                                                "contact per body pair).")] = "geoms",
     reference: Annotated[Path | None, typer.Option(help="The asset these were made from (same links, joints and "
                                                         "collision pieces): each sweep's starting pose may be no "
@@ -425,7 +428,7 @@ def sample(
     out: Annotated[Path | None, typer.Option(help="Output folder (default: out/<Category>).")] = None,
     per_shape: Annotated[int | None, typer.Option(min=1, help="Samples per reference (default: settings).")] = None,
     seed: Annotated[int | None, typer.Option(help="Random seed (default: settings).")] = None,
-    mode: Annotated[str, typer.Option(help="synchronized, independent (per-piece codes) or scaling (baseline).")]
+    mode: Annotated[Mode, typer.Option(help="synchronized, independent (per-piece codes) or scaling (baseline).")]
     = "synchronized",
     settings: SettingsOption = None,
     correct: Annotated[bool | None, typer.Option(help="Correct samples whose parts pass through each other "
@@ -465,7 +468,7 @@ def correct(
     out: Annotated[Path, typer.Argument(help="Output folder of an earlier 'artiaug sample' run.")],
     work: WorkOption = None,
     category: CategoryOption = None,
-    mode: Annotated[str, typer.Option(help="The mode the samples were drawn in.")] = "synchronized",
+    mode: Annotated[Mode, typer.Option(help="The mode the samples were drawn in.")] = "synchronized",
     settings: SettingsOption = None,
 ) -> None:
     """Correct the rejected samples of a sample run (one made with --no-correct, say): each is drawn again from

@@ -25,6 +25,7 @@ import zlib
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import get_args
 
 import numpy as np
 
@@ -39,7 +40,7 @@ from artiaug.io.dataset import load_object
 from artiaug.io.export import write_asset
 from artiaug.io.pieces import load_npz, read_correspondence, read_object_pieces, save_npz
 from artiaug.io.workfolder import read_json, write_json
-from artiaug.settings import Settings
+from artiaug.settings import Mode, Settings
 from artiaug.simready import Hull, SimReadyConfig, make_sim_ready
 from artiaug.synchronize import CodeModel, SyncConfig, fit_code_model, synchronize
 from artiaug.validate import AssetReport, ValidateConfig, validate_asset
@@ -56,7 +57,7 @@ SETTINGS_FILE = "settings.json"
 REJECTED_DIR = "rejected"
 SHEET_DIR = "contact_sheets"
 REFERENCE_DIR = "references"
-MODES = ("synchronized", "independent", "scaling")
+MODES: tuple[str, ...] = get_args(Mode)
 
 Progress = Callable[[str], None]
 

@@ -16,6 +16,7 @@ from collections import Counter
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -61,7 +62,9 @@ log = logging.getLogger(__name__)
 
 INGEST_FILE = "ingest.json"
 DECOMPOSE_FILE = "decompose.json"
-COLLISION_MODES = ("pieces", "hull")
+Collision = Literal["pieces", "hull"]
+"""Collision geometry: convex pieces per link, or one hull per visual."""
+COLLISION_MODES: tuple[str, ...] = get_args(Collision)
 
 Progress = Callable[[str], None]
 

@@ -21,13 +21,17 @@ from __future__ import annotations
 import tomllib
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from artiaug.correct import CorrectConfig
 from artiaug.decompose.convex import DecomposeConfig
 from artiaug.errors import ArtiaugError
 from artiaug.synchronize import SyncConfig
 from artiaug.validate import ValidateConfig
+
+Mode = Literal["synchronized", "independent", "scaling"]
+"""How samples are drawn: global codes through the synchronized maps, each piece its own code, or
+random per-link scaling (the baseline)."""
 
 
 @dataclass(frozen=True)

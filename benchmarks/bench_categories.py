@@ -4,8 +4,9 @@ For every shared category with at least 3 objects in one kinematic group, and
 every demo category, runs ``artiaug augment`` as a user would: in its own
 process, with default settings (an empty settings file: no category file is
 read), 5 shots where the group has 5, 8 accepted samples asked per shot, seed 0.
-Records for each: the exit code, the time, the last lines of the output when
-it failed, attempts, accepted (of attempts, after correction), first-try
+Records for each: the exit code ("timeout" past ``--timeout``, with the
+samples delivered by then), the time, the last lines of the output when it
+failed, attempts, accepted (of attempts, after correction), first-try
 passes, rejections by check, pieces per object, and the pieces whose transfer
 was flagged (topped up from few samples) or left empty. Results are written
 after each category, so a run cut short keeps what it measured.
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -53,8 +55,9 @@ def _decomposition(work: Path) -> dict:
             "label_agreement": record.get("label_agreement")}
 
 
-def run(category: str, data: Path | None, work: Path, per_shape: int, shots: int) -> dict:
-    """One ``augment`` run of ``category`` (``data`` None: the demo objects) -> its record."""
+def run(category: str, data: Path | None, work: Path, per_shape: int, shots: int, timeout: float) -> dict:
+    """One ``augment`` run of ``category`` (``data`` None: the demo objects), stopped after ``timeout``
+    seconds (its ``rc`` then "timeout", with the samples it had delivered) -> its record."""
     defaults = work / "defaults.toml"
     work.mkdir(parents=True, exist_ok=True)
     defaults.write_text("# default settings: no category file\n")
@@ -62,12 +65,21 @@ def run(category: str, data: Path | None, work: Path, per_shape: int, shots: int
                "--category", category, "--out", str(work / "out"), "--work", str(work / "work"),
                "--settings", str(defaults), "--per-shape", str(per_shape), "--shots", str(shots),
                "--seed", "0", "--device", "cpu", "--force"]
+    shutil.rmtree(work / "out", ignore_errors=True)  # samples are measured from scratch; training may resume
     start = time.perf_counter()
-    done = subprocess.run(command, capture_output=True, text=True, env={**os.environ, "COLUMNS": "120"})
-    entry: dict = {"data": "shared" if data else "demo", "rc": done.returncode,
-                   "seconds": round(time.perf_counter() - start, 1)}
-    if done.returncode != 0:
-        entry["output_tail"] = (done.stdout + done.stderr).strip().splitlines()[-8:]
+    try:
+        done = subprocess.run(command, capture_output=True, text=True, env={**os.environ, "COLUMNS": "120"},
+                              timeout=timeout)
+        rc: int | str = done.returncode
+        tail = (done.stdout + done.stderr).strip().splitlines()[-8:]
+    except subprocess.TimeoutExpired as stopped:
+        rc = "timeout"
+        tail = [str(stopped)]
+    entry: dict = {"data": "shared" if data else "demo", "rc": rc, "seconds": round(time.perf_counter() - start, 1)}
+    if rc != 0:
+        entry["output_tail"] = tail
+        delivered = sorted(p.name for p in (work / "out").glob("*-[0-9]*") if (p / "mobility.urdf").is_file())
+        entry["delivered_before_stop"] = len(delivered)
     report = work / "out" / "report.json"
     if report.is_file():
         summary = json.loads(report.read_text()).get("summary", {})
@@ -90,6 +102,7 @@ def main() -> None:
     cli.add_argument("--shots", type=int, default=5)
     cli.add_argument("--categories", default="", help="shared categories to run (default: every one that qualifies)")
     cli.add_argument("--demo", default=",".join(DEMO_CATEGORIES), help="demo categories to run")
+    cli.add_argument("--timeout", type=float, default=1800.0, help="seconds one category may run")
     args = cli.parse_args()
     shared = ([c for c in args.categories.split(",") if c] if args.categories
               else shared_categories(args.data, args.work))
@@ -99,7 +112,7 @@ def main() -> None:
     for category, data in todo:
         key = category if data else f"{category} (demo)"
         result["categories"][key] = run(category, data, args.work / key.replace(" ", "-"), args.per_shape,
-                                        args.shots)
+                                        args.shots, args.timeout)
         args.out.parent.mkdir(parents=True, exist_ok=True)
         args.out.write_text(json.dumps(result, indent=2) + "\n")
 

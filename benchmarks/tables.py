@@ -84,7 +84,7 @@ def categories_table(path: Path = RESULTS / "categories.json") -> str:
         reasons = ", ".join(f"{k} {v}" for k, v in (e.get("rejected_by") or {}).items()) or "-"
         first, after = e.get("first_try_validity"), e.get("validity_after_correction")
         rows.append(f"| {name} | {e['rc']} | {e['seconds'] / 60:.1f} | {len(e.get('shots') or [])} "
-                    f"| {e.get('attempts', '-')} | {e.get('accepted', '-')} "
+                    f"| {e.get('attempts', '-')} | {e.get('accepted', e.get('delivered_before_stop', '-'))} "
                     f"| {'-' if first is None else f'{first:.1%}'} | {'-' if after is None else f'**{after:.1%}**'} "
                     f"| {reasons} | {spread} | {e.get('flagged_pieces', '-')} / {e.get('empty_pieces', '-')} |")
     return "\n".join(rows)

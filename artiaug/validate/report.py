@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import importlib.util
 from dataclasses import dataclass, field
+from typing import Literal, get_args
 
 from artiaug.asset import Joint
+
+Contacts = Literal["geoms", "bodies"]
+"""How penetration is measured: every pair of collision meshes, or the deepest contact per body pair."""
 
 
 @dataclass(frozen=True)
@@ -35,7 +39,7 @@ class ValidateConfig:
     dynamics_steps: int = 300
     pybullet: bool = True
     sapien: bool = False
-    contacts: str = "geoms"
+    contacts: Contacts = "geoms"
     states: tuple[float, ...] = ()
     rest_limit: float = 0.05
 
@@ -45,7 +49,7 @@ class ValidateConfig:
 
             raise ValidationError(f"articulation states {list(self.states)} are not fractions of the range",
                                   element="states", fix="use values between 0 (lower limit) and 1 (upper limit)")
-        if self.contacts not in ("geoms", "bodies"):
+        if self.contacts not in get_args(Contacts):
             from artiaug.errors import ValidationError
 
             raise ValidationError(f"unknown contact measure '{self.contacts}'", element="--contacts",
