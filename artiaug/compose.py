@@ -10,7 +10,9 @@ convex pieces, with
 - visual meshes moved vertex by vertex (topology, UVs and materials kept;
   normals recomputed per smoothing group),
 - every child part translated so that its joint pivot lands where the parent's
-  field takes it (parts stay attached; revolute axes keep their direction),
+  field takes it (parts stay attached); a revolute axis keeps its direction,
+  or, where the layout holds its two axis points (a handle between its ears),
+  runs through where the parent's field took them,
 - prismatic travel scaled with the child part's extent along its axis.
 
 :class:`PieceField` is the method's field: each piece's cage deformation,
@@ -39,10 +41,15 @@ class PartPoints:
 
     Attributes:
         part: the part (links, top link, joint).
-        points: (N, 3) float64, metres: visual vertices, then piece vertices, then link origins.
+        points: (N, 3) float64, metres: visual vertices, then piece vertices, then link origins,
+            then the ends of the axes of the children's hinges.
         visual_rows: (link, visual index) -> slice of ``points``.
         piece_rows: piece index -> slice of ``points``.
         origin_rows: link name -> row of its frame origin (the part's links and its children's tops).
+        axis_rows: joint name -> the rows of two points on the axis of a child's revolute joint, at
+            either end of the child's extent along it (where a handle's ends sit in their ears, a
+            lid's hinge edge ends); the part's field carries them, and the sample's axis runs
+            through them (see :func:`layout`).
     """
 
     part: Part
@@ -50,6 +57,7 @@ class PartPoints:
     visual_rows: dict[tuple[str, int], slice]
     piece_rows: dict[int, slice]
     origin_rows: dict[str, int]
+    axis_rows: dict[str, tuple[int, int]] = field(default_factory=dict)
 
 
 @dataclass
@@ -74,13 +82,21 @@ class Layout:
         return next(i for i, p in enumerate(self.parts) if link in p.part.links)
 
 
-def layout(asset: Asset, pieces: list[Hull], piece_link: list[str]) -> Layout:
-    """The :class:`Layout` of ``asset`` with ``pieces`` (each on the link named in ``piece_link``)."""
+def layout(asset: Asset, pieces: list[Hull], piece_link: list[str], axis_span: float = 0.0) -> Layout:
+    """The :class:`Layout` of ``asset`` with ``pieces`` (each on the link named in ``piece_link``).
+
+    With ``axis_span`` > 0, every revolute child part whose visuals span at least ``axis_span``
+    of their bounding-box diagonal along its axis (a bucket handle between its ears, a lid along
+    its hinge; not a scissor blade, thin along its screw) gets two axis points at the ends of
+    that span, carried by the parent part's field (``axis_rows``): a sample's axis then runs
+    through where the parent took them, so the child stays seated at both ends however the
+    parent was deformed.
+    """
     frames = asset.link_transforms()
     tree = parts(asset)
     out = []
     for part in tree:
-        chunks, visual_rows, piece_rows, origin_rows, row = [], {}, {}, {}, 0
+        chunks, visual_rows, piece_rows, origin_rows, axis_rows, row = [], {}, {}, {}, {}, 0
         for name in part.links:
             for k, visual in enumerate(asset.links[name].visuals):
                 chunks.append(visual.mesh.vertices)
@@ -95,8 +111,34 @@ def layout(asset: Asset, pieces: list[Hull], piece_link: list[str]) -> Layout:
             chunks.append(frames[name][:3, 3][None])
             origin_rows[name] = row
             row += 1
-        out.append(PartPoints(part, np.concatenate(chunks), visual_rows, piece_rows, origin_rows))
+        for c in part.children:
+            ends = _axis_ends(asset, tree[c], frames, axis_span) if axis_span > 0 else None
+            if ends is not None:
+                chunks.append(ends)
+                axis_rows[str(tree[c].joint)] = (row, row + 1)
+                row += 2
+        out.append(PartPoints(part, np.concatenate(chunks), visual_rows, piece_rows, origin_rows, axis_rows))
     return Layout(asset, pieces, list(piece_link), out, frames)
+
+
+def _axis_ends(asset: Asset, child: Part, frames: dict[str, np.ndarray], axis_span: float) -> np.ndarray | None:
+    """(2, 3) the points of ``child``'s revolute axis at either end of its visuals' extent along it,
+    object frame, metres; None for another joint type or a child thinner than ``axis_span`` of its
+    diagonal along its axis."""
+    joint = asset.joint(child.joint) if child.joint else None
+    if joint is None or joint.type not in ("revolute", "continuous"):
+        return None
+    vertices = np.concatenate([v.mesh.vertices for name in child.links for v in asset.links[name].visuals]
+                              + [np.zeros((0, 3))])
+    if not len(vertices):
+        return None
+    frame = frames[child.top]
+    axis = frame[:3, :3] @ joint.axis
+    axis = axis / np.linalg.norm(axis)
+    along = (vertices - frame[:3, 3]) @ axis
+    if along.max() - along.min() < axis_span * float(np.linalg.norm(np.ptp(vertices, axis=0))):
+        return None
+    return frame[:3, 3] + np.outer([along.min(), along.max()], axis)
 
 
 def _normals(mesh: SurfaceMesh, vertices: np.ndarray) -> np.ndarray:
@@ -147,8 +189,11 @@ def compose(lay: Layout, displacements: list[np.ndarray], min_thickness: float =
     links: dict[str, Link] = {}
     pieces: list[Hull | None] = [None] * len(lay.pieces)
     origin: dict[str, np.ndarray] = {}
+    axes: dict[str, np.ndarray] = {}
     for pp, disp in zip(lay.parts, moved, strict=True):
         new = pp.points + disp
+        for joint_name, (a, b) in pp.axis_rows.items():
+            axes[joint_name] = new[b] - new[a]
         for link_name in pp.part.links:
             link = asset.links[link_name]
             if visuals:
@@ -171,6 +216,10 @@ def compose(lay: Layout, displacements: list[np.ndarray], min_thickness: float =
     joints = []
     for joint in asset.joints:
         change = {"origin": np.linalg.inv(frames[joint.parent]) @ frames[joint.child]}
+        if joint.name in axes and np.linalg.norm(axes[joint.name]) > 1e-12:
+            # through the two axis points the parent's field moved, in the child frame (whose rotation is kept)
+            along = frames[joint.child][:3, :3].T @ axes[joint.name]
+            change["axis"] = along / np.linalg.norm(along)
         if limits and joint.name in limits:
             change.update(lower=limits[joint.name][0], upper=limits[joint.name][1])
         elif joint.type == "prismatic":
@@ -382,5 +431,10 @@ def scaling_displacements(lay: Layout, factors: dict[str, np.ndarray]) -> list[n
             for t in targets:
                 i = pp.origin_rows[t]
                 disp[i] = (pp.points[i] - centre) * scale
+            for c in pp.part.children:
+                joint = lay.parts[c].part.joint
+                if joint in pp.axis_rows and lay.asset.joint(joint).parent == name:
+                    ends = list(pp.axis_rows[joint])
+                    disp[ends] = (pp.points[ends] - centre) * scale
         out.append(disp)
     return out

@@ -108,7 +108,7 @@ class CorrectConfig:
 class CollisionField:
     """A linear sample family restricted to the rows of a layout that collision work reads.
 
-    Every piece's vertices and every frame origin move exactly as ``displace`` moves
+    Every piece's vertices, every frame origin and every axis point move exactly as ``displace`` moves
     them; the visual rows stay at zero (:func:`~artiaug.compose.compose` with
     ``visuals=False`` does not read them, given every limited joint's limits). A
     trial θ then costs a product with a few hundred rows instead of the whole
@@ -129,7 +129,8 @@ class CollisionField:
         rows = []
         for pp in lay.parts:
             pieces = [np.arange(r.start, r.stop) for r in pp.piece_rows.values()]
-            rows.append(np.unique(np.concatenate([*pieces, np.array(list(pp.origin_rows.values()), dtype=np.int64)])))
+            frames = [*pp.origin_rows.values(), *(r for ends in pp.axis_rows.values() for r in ends)]
+            rows.append(np.unique(np.concatenate([*pieces, np.array(frames, dtype=np.int64)])))
         units = [displace(np.eye(params)[k]) for k in range(params)]
         responses = [np.stack([u[p][r] for u in units]) if params else np.zeros((0, len(r), 3))
                      for p, r in enumerate(rows)]

@@ -472,11 +472,11 @@ class Generator:
                    for pp, disp, check in zip(self.lay.parts, displacements, self.checked, strict=True))
 
 
-def reference_layout(work: Path, object_id: str, folder: Path) -> Layout:
-    """The reference object and its convex pieces, ready to deform."""
+def reference_layout(work: Path, object_id: str, folder: Path, axis_span: float = 0.0) -> Layout:
+    """The reference object and its convex pieces, ready to deform (see :func:`layout` for ``axis_span``)."""
     asset = load_object(folder)
     items = read_object_pieces(work, object_id)
-    return layout(asset, items.pieces, [items.links[int(i)] for i in items.piece_link])
+    return layout(asset, items.pieces, [items.links[int(i)] for i in items.piece_link], axis_span)
 
 
 def _pieces_by_link(asset: Asset, pieces: list[Hull], piece_link: list[str]) -> dict[str, list[Hull]]:
@@ -745,7 +745,7 @@ def _add_trims(trimmed: dict[str, dict], new: dict[str, dict]) -> None:
 
 def _reference_state(work: Path, ref_id: str, folder: Path, mode: str, settings: Settings) -> _Reference:
     """Everything sampling reference ``ref_id`` (object folder ``folder``) in ``mode`` needs, its limits trimmed."""
-    lay = reference_layout(work, ref_id, folder)
+    lay = reference_layout(work, ref_id, folder, settings.axis_span)
     reference = read_reference(work, ref_id) if mode != "scaling" else None
     thickness = piece_thickness(settings, lay.asset)
     lay, starts, memory = prepare_reference(work, lay, thickness, settings.validate)

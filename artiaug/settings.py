@@ -2,7 +2,8 @@
 
 A file may hold any of these tables (every key optional)::
 
-    [augment]    shots, per_shape, seed, blend, hinge, min_quality, max_redraws, sheet, attempts, trim, min_kept
+    [augment]    shots, per_shape, seed, blend, hinge, axis_span, min_quality, max_redraws, sheet, attempts,
+                 trim, min_kept
     [correct]    any field of CorrectConfig (enabled, steps, margin, aim, ...)
     [decompose]  any field of DecomposeConfig (threshold, max_pieces, ...)
     [train]      epochs, max_pairs, lr, freeze_encoder
@@ -61,6 +62,10 @@ class Settings:
         hinge: radius of the region around each revolute joint where the child part follows its
             parent's field (so a handle's ends stay fitted in their ears), as a fraction of the
             object's diagonal; 0 turns it off.
+        axis_span: a revolute child whose visuals span at least this share of their diagonal along
+            its axis (a handle between its ears, a lid along its hinge) has its sample's axis run
+            through the two points where the parent's field takes the ends of that span, so it
+            stays seated at both ends; 0 keeps every axis's direction.
         min_quality: triangles of the visual meshes and pieces whose quality (twice the area
             over the squared longest edge; 0.87 equilateral) exceeds this must not flip.
         max_redraws: new codes drawn for one sample while it would flip such a triangle.
@@ -81,6 +86,7 @@ class Settings:
     seed: int = 0
     blend: float = 0.1
     hinge: float = 0.02
+    axis_span: float = 0.25
     min_quality: float = 0.05
     max_redraws: int = 10
     sheet: int = 15

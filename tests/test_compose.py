@@ -161,3 +161,35 @@ def test_a_hinged_child_follows_its_parent_at_the_hinge_and_keeps_its_own_field_
     (link, k), rows = next(iter(child.visual_rows.items()))
     np.testing.assert_allclose(moved.links[link].visuals[k].mesh.vertices - child.points[rows], expected[rows],
                                atol=1e-9)
+
+
+def test_a_hinge_axis_runs_through_where_the_parent_took_its_two_ends(tmp_path):
+    """A lid hinged along its edge: a shear of the body moves one end of the hinge more than the
+    other, and the sample's axis follows the sheared hinge line, so the lid stays seated along it;
+    with ``axis_span`` 0 the axis keeps its direction."""
+    from artiaug.io.dataset import load_object
+    from tests.conftest import write_hinge
+
+    asset = load_object(write_hinge(tmp_path / "hinge"))
+    pieces, owner = [], []
+    for name, link in asset.links.items():
+        for visual in link.visuals:
+            pieces.append(convex_hull(visual.mesh.vertices, 1e-3))
+            owner.append(name)
+    frames = asset.link_transforms()
+    joint = asset.joint("hinge")
+    axis = frames["lid"][:3, :3] @ joint.axis
+    shear = 0.5 * np.outer(np.cross(axis, [1.0, 0.0, 0.0]), axis)  # moves points sideways by their height along it
+    for span, expected in ((0.25, (np.eye(3) + shear) @ axis), (0.0, axis)):
+        lay = layout(asset, pieces, owner, axis_span=span)
+        body = lay.part_of("body")
+        assert bool(lay.parts[body].axis_rows) == (span > 0)
+        moved = [pp.points @ shear.T if p == body else np.zeros_like(pp.points) for p, pp in enumerate(lay.parts)]
+        again, _ = compose(lay, moved)
+        turned = again.link_transforms()["lid"][:3, :3] @ again.joint("hinge").axis
+        np.testing.assert_allclose(turned / np.linalg.norm(turned), expected / np.linalg.norm(expected), atol=1e-9)
+        if span:  # both axis points, where the body's field took them, lie on the sample's axis
+            pivot = again.link_transforms()["lid"][:3, 3]
+            ends = lay.parts[body].points[list(lay.parts[body].axis_rows["hinge"])] @ (np.eye(3) + shear).T
+            off = ends - pivot
+            assert np.linalg.norm(np.cross(off, turned / np.linalg.norm(turned)), axis=1).max() < 1e-9
