@@ -102,7 +102,7 @@ def main() -> None:
     cli.add_argument("--shots", type=int, default=5)
     cli.add_argument("--categories", default="", help="shared categories to run (default: every one that qualifies)")
     cli.add_argument("--demo", default=",".join(DEMO_CATEGORIES), help="demo categories to run")
-    cli.add_argument("--timeout", type=float, default=1800.0, help="seconds one category may run")
+    cli.add_argument("--timeout", type=float, default=1200.0, help="seconds one category may run")
     args = cli.parse_args()
     shared = ([c for c in args.categories.split(",") if c] if args.categories
               else shared_categories(args.data, args.work))
