@@ -24,7 +24,7 @@ from rich.table import Table
 
 from artiaug import pipeline
 from artiaug.errors import ArtiaugError
-from artiaug.io.workfolder import write_json
+from artiaug.io.workfolder import MODEL_FILE, REPORT_FILE, SETTINGS_FILE, SYNC_FILE, TRAIN_FILE, read_json, write_json
 from artiaug.settings import Mode
 from artiaug.validate import ValidateConfig
 from artiaug.validate.report import Contacts
@@ -295,7 +295,7 @@ def train(
     """Fine-tune the basis network on the decomposed pieces of a work folder (the settings' [train] table)."""
     from dataclasses import replace
 
-    from artiaug.learning import FINE_TUNE, MODEL_FILE, fine_tune
+    from artiaug.learning import FINE_TUNE, fine_tune
     from artiaug.settings import load_settings
 
     work = _work(work, category)
@@ -364,8 +364,6 @@ def _stages() -> Iterator[Callable[[str, int | None], Callable[[str], None]]]:
 def _members(work: Path) -> list[str]:
     """The training shots of a work folder: those ``train`` fine-tuned on, else the largest group."""
     from artiaug.generate import split
-    from artiaug.io.workfolder import read_json
-    from artiaug.learning import TRAIN_FILE
 
     members = read_json(work / TRAIN_FILE).get("members") if (work / TRAIN_FILE).is_file() else None
     return list(members) if members else split(pipeline.read_ingest(work), 10**6)[0]
@@ -381,7 +379,6 @@ def sync(
     device: DeviceOption = "auto",
 ) -> None:
     """Per-piece coefficients towards every shot, synchronized into global codes, and their Gaussian mixture."""
-    from artiaug.generate import SYNC_FILE
     from artiaug.generate import sync as run
     from artiaug.settings import load_settings
 
@@ -436,16 +433,14 @@ def sample(
 ) -> None:
     """Draw codes, deform every reference, export and validate each sample, correct those whose parts pass
     through each other, and draw again for rejected ones up to the attempt cap (failures go to rejected/)."""
-    from artiaug.generate import REPORT_FILE
     from artiaug.generate import sample as run
-    from artiaug.io.workfolder import read_json
     from artiaug.settings import load_settings
 
     work = _work(work, category)
     ingested = pipeline.read_ingest(work)
     resolved = _with_correction(load_settings(ingested["category"], settings, per_shape=per_shape, seed=seed),
                                 correct)
-    members = _members(work) if mode == "scaling" else read_json(work / "sync.json")["members"]
+    members = _members(work) if mode == "scaling" else read_json(work / SYNC_FILE)["members"]
     folders = {r["object_id"]: Path(r["folder"]) for r in ingested["objects"]}
     out = out or Path("out") / ingested["category"]
     with _progress("sample", len(members) * resolved.per_shape) as step:
@@ -473,8 +468,7 @@ def correct(
 ) -> None:
     """Correct the rejected samples of a sample run (one made with --no-correct, say): each is drawn again from
     its seed and moved, in its own code space, until its parts stop passing through each other."""
-    from artiaug.generate import REPORT_FILE, SETTINGS_FILE, correct_samples
-    from artiaug.io.workfolder import read_json
+    from artiaug.generate import correct_samples
     from artiaug.settings import load_settings
 
     work = _work(work, category)
@@ -510,9 +504,8 @@ def augment(
                                                       "(default: settings, on).")] = None,
 ) -> None:
     """All stages: ingest, decompose, train, sync, sample (validated and corrected), contact sheets, report."""
-    from artiaug.generate import REPORT_FILE, SampleRecord
+    from artiaug.generate import SampleRecord
     from artiaug.generate import augment as run
-    from artiaug.io.workfolder import read_json
     from artiaug.settings import load_settings
 
     resolved = _with_correction(load_settings(category, settings, shots=shots, per_shape=per_shape, seed=seed),

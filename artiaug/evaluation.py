@@ -25,7 +25,7 @@ import numpy as np
 
 from artiaug.errors import ArtiaugError
 from artiaug.io.dataset import load_object
-from artiaug.io.workfolder import write_json
+from artiaug.io.workfolder import EVALUATION_FILE, write_json
 from artiaug.metrics import Scores, object_cloud, score
 from artiaug.settings import Settings
 
@@ -170,6 +170,6 @@ def evaluate(data: Path, category: str, out: Path, settings: Settings, *, work: 
                                                len(accepted), sum(r.first_try for r in records),
                                                float(np.mean([r.apd for r in accepted])) if accepted else None))
     result.seconds = time.perf_counter() - start
-    write_json(out / "evaluation.json", {"summary": result, "means": {m: result.mean(m) for m in methods}})
+    write_json(out / EVALUATION_FILE, {"summary": result, "means": {m: result.mean(m) for m in methods}})
     (out / f"{category}.md").write_text(result.table(), encoding="utf-8")
     return result

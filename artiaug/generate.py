@@ -39,7 +39,21 @@ from artiaug.ingest import parts
 from artiaug.io.dataset import load_object
 from artiaug.io.export import write_asset
 from artiaug.io.pieces import load_npz, read_correspondence, read_object_pieces, save_npz
-from artiaug.io.workfolder import read_json, write_json
+from artiaug.io.workfolder import (
+    DECOMPOSE_FILE,
+    INGEST_FILE,
+    MODEL_FILE,
+    REFERENCE_DIR,
+    REJECTED_DIR,
+    REPORT_FILE,
+    SETTINGS_FILE,
+    SHEET_DIR,
+    SYNC_DIR,
+    SYNC_FILE,
+    TRAIN_FILE,
+    read_json,
+    write_json,
+)
 from artiaug.settings import Mode, Settings
 from artiaug.simready import Hull, SimReadyConfig, make_sim_ready
 from artiaug.synchronize import CodeModel, SyncConfig, fit_code_model, synchronize
@@ -50,13 +64,6 @@ from artiaug.validate.trim import settle, trim_limits, trim_record
 
 log = logging.getLogger(__name__)
 
-SYNC_DIR = "sync"
-SYNC_FILE = "sync.json"
-REPORT_FILE = "report.json"
-SETTINGS_FILE = "settings.json"
-REJECTED_DIR = "rejected"
-SHEET_DIR = "contact_sheets"
-REFERENCE_DIR = "references"
 MODES: tuple[str, ...] = get_args(Mode)
 
 Progress = Callable[[str], None]
@@ -242,14 +249,13 @@ def sync(work: Path, members: list[str], config: SyncConfig | None = None, *, we
     """
     from artiaug.deform.network import load_checkpoint, select_device
     from artiaug.deform.train import predict_bases
-    from artiaug.learning import MODEL_FILE
 
     config = config or SyncConfig()
     work = Path(work)
     weights = Path(weights) if weights else work / MODEL_FILE
     if not weights.is_file():
         raise ArtiaugError("no fine-tuned bases", path=weights, fix="run 'artiaug train' first")
-    decomposed = read_json(work / "decompose.json")
+    decomposed = read_json(work / DECOMPOSE_FILE)
     fingerprint = _digest(sorted(members), asdict(config), seed, _file_digest(weights), decomposed.get("fingerprint"))
     path = work / SYNC_FILE
     if path.is_file():
@@ -260,7 +266,7 @@ def sync(work: Path, members: list[str], config: SyncConfig | None = None, *, we
     dev = select_device(device)
     network, _ = load_checkpoint(weights, dev)
     items = {m: read_object_pieces(work, m) for m in members}
-    ingested = read_json(work / "ingest.json")
+    ingested = read_json(work / INGEST_FILE)
     folders = {r["object_id"]: Path(r["folder"]) for r in ingested["objects"]}
     group = next(g for g in ingested["groups"] if members[0] in g["members"])
     assets = {m: load_object(folders[m]) for m in members}
@@ -881,7 +887,7 @@ def split(ingested: dict, shots: int) -> tuple[list[str], list[str]]:
     """Training shots (the first ``shots`` members, by id, of the largest kinematic group) and the rest."""
     groups = ingested["groups"]
     if not groups:
-        raise ArtiaugError("no kinematic group to train on", element="ingest.json", fix="ingest objects first")
+        raise ArtiaugError("no kinematic group to train on", element=INGEST_FILE, fix="ingest objects first")
     group = max(groups, key=lambda g: (len(g["members"]), -groups.index(g)))
     train = sorted(group["members"])[:shots]
     if len(train) < 2:
@@ -891,8 +897,6 @@ def split(ingested: dict, shots: int) -> tuple[list[str], list[str]]:
 
 
 def _train_current(work: Path, shots: list[str], settings: Settings, fingerprint: str | None) -> bool:
-    from artiaug.learning import MODEL_FILE, TRAIN_FILE
-
     if not (work / MODEL_FILE).is_file() or not (work / TRAIN_FILE).is_file():
         return False
     record = read_json(work / TRAIN_FILE)
@@ -906,7 +910,7 @@ def train_shots(work: Path, shots: list[str], settings: Settings, device: str = 
     """Fine-tune the shipped bases on the shots unless ``bases.pt`` already is that; the record, or ``None``."""
     from artiaug.learning import FINE_TUNE, fine_tune
 
-    fingerprint = read_json(work / "decompose.json").get("fingerprint")
+    fingerprint = read_json(work / DECOMPOSE_FILE).get("fingerprint")
     if _train_current(work, shots, settings, fingerprint):
         return None
     config = replace(FINE_TUNE, epochs=settings.train.epochs, lr=settings.train.lr, seed=settings.seed,

@@ -22,13 +22,11 @@ from artiaug.decompose.correspond import too_few
 from artiaug.deform.network import BasisNetwork, NetworkConfig, load_checkpoint, save_checkpoint, select_device
 from artiaug.deform.train import TrainConfig, mean_fit, prepare_pairs, train
 from artiaug.io.pieces import read_correspondence, read_object_pieces
-from artiaug.io.workfolder import read_json, write_json
+from artiaug.io.workfolder import DECOMPOSE_FILE, MODEL_FILE, TRAIN_FILE, read_json, write_json
 from artiaug.settings import TrainSettings
 from artiaug.simready import Hull
 
 PRETRAINED = Path(__file__).parent / "deform" / "weights" / "pretrained.pt"
-MODEL_FILE = "bases.pt"
-TRAIN_FILE = "train.json"
 
 Progress = Callable[[int, float], None]
 Pairs = list[tuple[Hull, np.ndarray]]
@@ -41,7 +39,7 @@ def category_pairs(work: Path, members: list[str] | None = None) -> Pairs:
     both ends of each pair to those objects (a training split).
     """
     work = Path(work)
-    decomposed = read_json(work / "decompose.json")
+    decomposed = read_json(work / DECOMPOSE_FILE)
     chosen = set(members) if members is not None else None
     items: dict[str, object] = {}
     pairs: Pairs = []

@@ -52,7 +52,7 @@ from artiaug.io.pieces import (
     write_correspondence,
     write_object_pieces,
 )
-from artiaug.io.workfolder import read_json, write_json
+from artiaug.io.workfolder import CORRESPONDENCE_DIR, DECOMPOSE_FILE, INGEST_FILE, PIECES_DIR, read_json, write_json
 from artiaug.simready import Hull, SimReadyAsset, SimReadyConfig, make_sim_ready
 from artiaug.transforms import apply, invert
 from artiaug.validate import AssetReport, Check, ValidateConfig, validate_asset
@@ -60,8 +60,6 @@ from artiaug.validate.trim import trim_limits, trim_record
 
 log = logging.getLogger(__name__)
 
-INGEST_FILE = "ingest.json"
-DECOMPOSE_FILE = "decompose.json"
 Collision = Literal["pieces", "hull"]
 """Collision geometry: convex pieces per link, or one hull per visual."""
 COLLISION_MODES: tuple[str, ...] = get_args(Collision)
@@ -512,8 +510,6 @@ def _fingerprint(config: DecomposeConfig, found: list[LinkPieces], groups: list[
 
 def _up_to_date(work: Path, fingerprint: str, found: list[LinkPieces]) -> list[TransferRecord] | None:
     """The transfers of the last run if its artefacts match ``fingerprint`` and are all there."""
-    from artiaug.io.pieces import CORRESPONDENCE_DIR, PIECES_DIR
-
     path = work / DECOMPOSE_FILE
     if not path.is_file():
         return None

@@ -10,8 +10,9 @@ import pytest
 from typer.testing import CliRunner
 
 from artiaug.cli import app
-from artiaug.generate import REJECTED_DIR, sample
+from artiaug.generate import sample
 from artiaug.io.dataset import load_object
+from artiaug.io.workfolder import REJECTED_DIR
 from artiaug.settings import load_settings
 from artiaug.validate import validate_asset
 

@@ -19,10 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from artiaug.errors import ArtiaugError
+from artiaug.io.workfolder import CORRESPONDENCE_DIR, PIECES_DIR
 from artiaug.simready import Hull
-
-PIECES_DIR = "pieces"
-CORRESPONDENCE_DIR = "correspondence"
 
 
 def cache_dir() -> Path:

@@ -1,4 +1,7 @@
-"""Work-folder artefacts: JSON files written atomically (temporary file, then rename)."""
+"""Work-folder artefacts: their names, and JSON files written atomically (temporary file, then rename).
+
+Every artefact a stage writes is named here once. In the work folder (``work/<Category>``):
+"""
 
 from __future__ import annotations
 
@@ -12,6 +15,35 @@ from typing import Any
 import numpy as np
 
 from artiaug.errors import ArtiaugError
+
+INGEST_FILE = "ingest.json"
+"""The ingested objects, their kinematic groups and part matches (``ingest``)."""
+DECOMPOSE_FILE = "decompose.json"
+"""The decomposition's record: pieces per link, transfers, settings fingerprint (``decompose``)."""
+PIECES_DIR = "pieces"
+"""One ``<object>.npz`` of convex pieces per object (``decompose``)."""
+CORRESPONDENCE_DIR = "correspondence"
+"""Per reference, its pieces' counterparts in every other object (``decompose``)."""
+MODEL_FILE = "bases.pt"
+"""The fine-tuned basis network (``train``)."""
+TRAIN_FILE = "train.json"
+"""The fine-tuning record (``train``)."""
+SYNC_DIR = "sync"
+"""One ``<reference>.npz`` of maps, codes and code model per reference (``sync``)."""
+SYNC_FILE = "sync.json"
+"""The synchronization's record (``sync``)."""
+REFERENCE_DIR = "references"
+"""Each reference shot exported with its pieces, the baseline its samples are validated against."""
+REPORT_FILE = "report.json"
+"""In an output folder: the summary and every sample's record (``sample``, ``augment``)."""
+SETTINGS_FILE = "settings.json"
+"""In an output folder: the resolved settings of the run."""
+REJECTED_DIR = "rejected"
+"""In an output folder: the samples that failed, each with its ``validate.json``."""
+SHEET_DIR = "contact_sheets"
+"""In an output folder: one contact sheet per reference."""
+EVALUATION_FILE = "evaluation.json"
+"""In an evaluation's output folder: every method's scores per seed, and their means."""
 
 
 def _plain(obj: Any) -> Any:
