@@ -24,8 +24,10 @@ from rich.table import Table
 
 from artiaug import pipeline
 from artiaug.errors import ArtiaugError
+from artiaug.io.dataset import read_meta
 from artiaug.io.workfolder import MODEL_FILE, REPORT_FILE, SETTINGS_FILE, SYNC_FILE, TRAIN_FILE, read_json, write_json
-from artiaug.settings import Mode
+from artiaug.settings import Mode, load_settings
+from artiaug.simready import SimReadyConfig
 from artiaug.validate import ValidateConfig
 from artiaug.validate.report import Contacts
 
@@ -134,8 +136,6 @@ def decompose(
     """Split every link into convex pieces and carry each object's pieces onto the others of its group."""
     from dataclasses import replace
 
-    from artiaug.settings import load_settings
-
     work = _work(work, category)
     ingested = pipeline.read_ingest(work)
     config = load_settings(ingested["category"], settings).decompose
@@ -195,10 +195,6 @@ def convert(
     (meta.json model_cat), which --threshold and --max-pieces override.
     """
     from dataclasses import replace
-
-    from artiaug.io.dataset import read_meta
-    from artiaug.settings import load_settings
-    from artiaug.simready import SimReadyConfig
 
     decompose = load_settings(str(read_meta(object_dir).get("model_cat", "")), settings).decompose
     decompose = replace(decompose, threshold=decompose.threshold if threshold is None else threshold,
@@ -269,6 +265,7 @@ def pretrain(
     device: DeviceOption = "auto",
 ) -> None:
     """Train the basis network from scratch on the transfer corpus."""
+    # deferred: it loads torch (seconds), which --help and the light commands do without
     from artiaug.deform.train import TrainConfig
     from artiaug.learning import pretrain as run
 
@@ -295,8 +292,8 @@ def train(
     """Fine-tune the basis network on the decomposed pieces of a work folder (the settings' [train] table)."""
     from dataclasses import replace
 
+    # deferred: it loads torch (seconds), which --help and the light commands do without
     from artiaug.learning import FINE_TUNE, fine_tune
-    from artiaug.settings import load_settings
 
     work = _work(work, category)
     resolved = load_settings(pipeline.read_ingest(work)["category"], settings)
@@ -363,6 +360,7 @@ def _stages() -> Iterator[Callable[[str, int | None], Callable[[str], None]]]:
 
 def _members(work: Path) -> list[str]:
     """The training shots of a work folder: those ``train`` fine-tuned on, else the largest group."""
+    # deferred: it loads torch (seconds), which --help and the light commands do without
     from artiaug.generate import split
 
     members = read_json(work / TRAIN_FILE).get("members") if (work / TRAIN_FILE).is_file() else None
@@ -379,8 +377,8 @@ def sync(
     device: DeviceOption = "auto",
 ) -> None:
     """Per-piece coefficients towards every shot, synchronized into global codes, and their Gaussian mixture."""
+    # deferred: it loads torch (seconds), which --help and the light commands do without
     from artiaug.generate import sync as run
-    from artiaug.settings import load_settings
 
     work = _work(work, category)
     members = _members(work)
@@ -399,6 +397,7 @@ def sync(
 
 def _sample_table(title: str, records: list) -> None:
     """Per reference: attempts, first-try passes, passes after correction (and trimming), rejections by check."""
+    # deferred: it loads torch (seconds), which --help and the light commands do without
     from artiaug.generate import rejection_reasons
 
     table = Table(title=title)
@@ -433,8 +432,8 @@ def sample(
 ) -> None:
     """Draw codes, deform every reference, export and validate each sample, correct those whose parts pass
     through each other, and draw again for rejected ones up to the attempt cap (failures go to rejected/)."""
+    # deferred: it loads torch (seconds), which --help and the light commands do without
     from artiaug.generate import sample as run
-    from artiaug.settings import load_settings
 
     work = _work(work, category)
     ingested = pipeline.read_ingest(work)
@@ -468,8 +467,8 @@ def correct(
 ) -> None:
     """Correct the rejected samples of a sample run (one made with --no-correct, say): each is drawn again from
     its seed and moved, in its own code space, until its parts stop passing through each other."""
+    # deferred: it loads torch (seconds), which --help and the light commands do without
     from artiaug.generate import correct_samples
-    from artiaug.settings import load_settings
 
     work = _work(work, category)
     ingested = pipeline.read_ingest(work)
@@ -504,9 +503,9 @@ def augment(
                                                       "(default: settings, on).")] = None,
 ) -> None:
     """All stages: ingest, decompose, train, sync, sample (validated and corrected), contact sheets, report."""
+    # deferred: it loads torch (seconds), which --help and the light commands do without
     from artiaug.generate import SampleRecord
     from artiaug.generate import augment as run
-    from artiaug.settings import load_settings
 
     resolved = _with_correction(load_settings(category, settings, shots=shots, per_shape=per_shape, seed=seed),
                                 correct)
@@ -552,8 +551,8 @@ def evaluate(
     device: DeviceOption = "auto",
 ) -> None:
     """MMD, COV, 1-NNA and JSD of our samples and the baselines against the held-out objects."""
+    # deferred: it loads torch (seconds), which --help and the light commands do without
     from artiaug.evaluation import evaluate as run
-    from artiaug.settings import load_settings
 
     resolved = load_settings(category, settings, shots=shots, per_shape=per_shape)
     try:

@@ -51,6 +51,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from artiaug.compose import Layout, attach, compose
+from artiaug.errors import ArtiaugError
 from artiaug.validate import ValidateConfig
 from artiaug.validate.memory import PieceModel, piece_model
 from artiaug.validate.run import Excess, StartDepths, excesses, start_depths
@@ -93,8 +94,6 @@ class CorrectConfig:
     probe: float = 1e-2
 
     def __post_init__(self) -> None:
-        from artiaug.errors import ArtiaugError
-
         if (self.steps < 0 or not 0.0 <= self.margin < 1.0 or self.damping < 0 or self.retreat < 0
                 or not 0.0 < self.min_share <= 1.0 or not 0.0 <= self.aim <= 1.0
                 or not 0.0 < self.jam <= 1.0 or self.probe < 0):

@@ -23,7 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from artiaug import pipeline
 from artiaug.errors import ArtiaugError
+from artiaug.generate import fit_shots, quiet, sample, seeded_rng, split, sync
 from artiaug.io.dataset import load_object
 from artiaug.io.workfolder import EVALUATION_FILE, write_json
 from artiaug.metrics import Scores, object_cloud, score
@@ -106,7 +108,6 @@ class Evaluation:
 
 
 def _clouds(folders: list[Path], seed: int, progress: Callable[[str], None] | None = None) -> list[np.ndarray]:
-    from artiaug.generate import seeded_rng
 
     out = []
     for folder in folders:
@@ -124,8 +125,6 @@ def evaluate(data: Path, category: str, out: Path, settings: Settings, *, work: 
     The bases are fine-tuned once (seed ``settings.seed``); each seed then
     synchronizes, samples and scores anew.
     """
-    from artiaug import pipeline
-    from artiaug.generate import fit_shots, quiet, sample, split, sync
 
     for method in methods:
         if method not in METHODS:

@@ -15,7 +15,6 @@ resuming from what is already there.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import os
@@ -29,11 +28,14 @@ from typing import get_args
 
 import numpy as np
 
+from artiaug import pipeline
 from artiaug.asset import Asset
 from artiaug.compose import Layout, PieceField, compose, layout, piece_field, scaling_displacements
 from artiaug.correct import Corrector
 from artiaug.decompose.correspond import too_few
 from artiaug.deform.fit import FlipCheck, fit_coefficients, prepare_piece, triangle_quality
+from artiaug.deform.network import load_checkpoint, select_device
+from artiaug.deform.train import predict_bases
 from artiaug.errors import ArtiaugError
 from artiaug.ingest import parts
 from artiaug.io.dataset import load_object
@@ -51,9 +53,14 @@ from artiaug.io.workfolder import (
     SYNC_DIR,
     SYNC_FILE,
     TRAIN_FILE,
+    digest,
+    file_digest,
     read_json,
     write_json,
 )
+from artiaug.learning import FINE_TUNE, fine_tune
+from artiaug.pipeline import pieces_in_link_frames
+from artiaug.render import RenderError, contact_sheet, framing, render, write_png
 from artiaug.settings import Mode, Settings
 from artiaug.simready import Hull, SimReadyConfig, make_sim_ready
 from artiaug.synchronize import CodeModel, SyncConfig, fit_code_model, synchronize
@@ -182,14 +189,6 @@ def read_reference(work: Path, object_id: str) -> Reference:
                      [str(j) for j in d["joints"]], d["limits"], d["limit_map"])
 
 
-def _digest(*parts: object) -> str:
-    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()
-
-
-def _file_digest(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 @dataclass
 class SyncRecord:
     """One reference's synchronization: pieces, code size, rounds, energy and residuals (metres)."""
@@ -247,8 +246,6 @@ def sync(work: Path, members: list[str], config: SyncConfig | None = None, *, we
     (``bases.pt``, or ``weights``). A work folder whose ``sync.json`` matches the
     members, settings and weights is left as it is.
     """
-    from artiaug.deform.network import load_checkpoint, select_device
-    from artiaug.deform.train import predict_bases
 
     config = config or SyncConfig()
     work = Path(work)
@@ -256,7 +253,7 @@ def sync(work: Path, members: list[str], config: SyncConfig | None = None, *, we
     if not weights.is_file():
         raise ArtiaugError("no fine-tuned bases", path=weights, fix="run 'artiaug train' first")
     decomposed = read_json(work / DECOMPOSE_FILE)
-    fingerprint = _digest(sorted(members), asdict(config), seed, _file_digest(weights), decomposed.get("fingerprint"))
+    fingerprint = digest(sorted(members), asdict(config), seed, file_digest(weights), decomposed.get("fingerprint"))
     path = work / SYNC_FILE
     if path.is_file():
         previous = read_json(path)
@@ -487,7 +484,6 @@ def reference_layout(work: Path, object_id: str, folder: Path, axis_span: float 
 
 def _pieces_by_link(asset: Asset, pieces: list[Hull], piece_link: list[str]) -> dict[str, list[Hull]]:
     """Object-frame ``pieces`` (each on the link named in ``piece_link``) grouped by link, in link frames."""
-    from artiaug.pipeline import pieces_in_link_frames
 
     grouped: dict[str, list[Hull]] = {}
     for hull, link in zip(pieces, piece_link, strict=True):
@@ -780,7 +776,7 @@ def sample(work: Path, references: dict[str, Path], out: Path, settings: Setting
     those of an earlier run with other settings are removed, so the folder never mixes runs.
     """
     out = Path(out)
-    fingerprint = _digest(settings.as_dict(), mode, sorted(references), read_json(work / SYNC_FILE).get("fingerprint")
+    fingerprint = digest(settings.as_dict(), mode, sorted(references), read_json(work / SYNC_FILE).get("fingerprint")
                           if mode != "scaling" else None)
     previous = {}
     if (out / REPORT_FILE).is_file():
@@ -908,7 +904,6 @@ def _train_current(work: Path, shots: list[str], settings: Settings, fingerprint
 def train_shots(work: Path, shots: list[str], settings: Settings, device: str = "auto",
                 progress: Callable[[int, float], None] | None = None) -> dict | None:
     """Fine-tune the shipped bases on the shots unless ``bases.pt`` already is that; the record, or ``None``."""
-    from artiaug.learning import FINE_TUNE, fine_tune
 
     fingerprint = read_json(work / DECOMPOSE_FILE).get("fingerprint")
     if _train_current(work, shots, settings, fingerprint):
@@ -923,8 +918,6 @@ def fit_shots(work: Path, ingested: dict, shots: list[str], settings: Settings, 
               stages: Stages = quiet, epochs: Callable[[int, float], None] | None = None) -> dict[str, float]:
     """Decompose the shots and fine-tune the bases on them (each skipped when already current);
     the seconds each took."""
-    from artiaug import pipeline
-
     times = {}
     t = time.perf_counter()
     links = sum(len(r["links"]) for r in ingested["objects"] if r["object_id"] in shots)
@@ -938,8 +931,6 @@ def fit_shots(work: Path, ingested: dict, shots: list[str], settings: Settings, 
 
 def write_sheets(out: Path, references: dict[str, Path], records: list[SampleRecord], count: int) -> list[Path]:
     """One contact sheet per reference: the reference and its first ``count`` samples (rendered headless)."""
-    from artiaug.render import RenderError, contact_sheet, framing, render, write_png
-
     written = []
     for ref_id, folder in references.items():
         mine = [r for r in records if r.reference == ref_id][:count]
@@ -966,8 +957,6 @@ def augment(data: Path | None, category: str, out: Path, settings: Settings, *, 
     and samples already written to ``out`` with the same settings are kept.
     ``stages(name, total)`` starts a stage's progress and returns its per-item callback.
     """
-    from artiaug import pipeline
-
     stages = stages or quiet
     work = Path(work) if work else pipeline.default_work(category)
     out = Path(out)

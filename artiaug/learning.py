@@ -19,10 +19,12 @@ from pathlib import Path
 import numpy as np
 
 from artiaug.decompose.correspond import too_few
+from artiaug.deform.corpus import make_corpus
 from artiaug.deform.network import BasisNetwork, NetworkConfig, load_checkpoint, save_checkpoint, select_device
 from artiaug.deform.train import TrainConfig, mean_fit, prepare_pairs, train
 from artiaug.io.pieces import read_correspondence, read_object_pieces
 from artiaug.io.workfolder import DECOMPOSE_FILE, MODEL_FILE, TRAIN_FILE, read_json, write_json
+from artiaug.pipeline import decompose, ingest
 from artiaug.settings import TrainSettings
 from artiaug.simready import Hull
 
@@ -69,7 +71,6 @@ def _record(kind: str, config: TrainConfig, network: BasisNetwork, history, extr
 
 def dataset_pairs(data: Path, categories: list[str], per_category: int, seed: int) -> tuple[Pairs, dict]:
     """Up to ``per_category`` piece pairs from each category of ``data`` (ingested and decomposed apart)."""
-    from artiaug.pipeline import decompose, ingest
 
     rng = np.random.default_rng(seed)
     pairs: Pairs = []
@@ -90,7 +91,6 @@ def pretrain(out: Path, *, pairs: int = 400, data: Path | None = None, categorie
              per_category: int = 100, config: TrainConfig | None = None, device: str = "auto",
              progress: Progress | None = None) -> dict:
     """Train a basis network from scratch on the transfer corpus; write ``out`` and ``out``.json."""
-    from artiaug.deform.corpus import make_corpus
 
     config = config or TrainConfig()
     start = time.perf_counter()

@@ -40,6 +40,8 @@ from artiaug.decompose.correspond import (
     refine_affine,
     transfer,
 )
+from artiaug.demo import DEMO_CATEGORIES, make_demo_asset
+from artiaug.demo.texture import write_texture
 from artiaug.errors import ArtiaugError, DatasetError
 from artiaug.ingest import Group, build_groups, parts
 from artiaug.io.dataset import Skip, find_objects, load_object
@@ -52,7 +54,15 @@ from artiaug.io.pieces import (
     write_correspondence,
     write_object_pieces,
 )
-from artiaug.io.workfolder import CORRESPONDENCE_DIR, DECOMPOSE_FILE, INGEST_FILE, PIECES_DIR, read_json, write_json
+from artiaug.io.workfolder import (
+    CORRESPONDENCE_DIR,
+    DECOMPOSE_FILE,
+    INGEST_FILE,
+    PIECES_DIR,
+    digest,
+    read_json,
+    write_json,
+)
 from artiaug.simready import Hull, SimReadyAsset, SimReadyConfig, make_sim_ready
 from artiaug.transforms import apply, invert
 from artiaug.validate import AssetReport, Check, ValidateConfig, validate_asset
@@ -499,13 +509,8 @@ CORRESPONDENCE_VERSION = 2
 
 def _fingerprint(config: DecomposeConfig, found: list[LinkPieces], groups: list[dict]) -> str:
     """Digest of everything the artefacts of ``decompose`` depend on: settings, piece keys, groups."""
-    import hashlib
-    import json
-
-    payload = json.dumps({"version": CORRESPONDENCE_VERSION, "config": asdict(config),
-                          "links": [[lp.object_id, lp.link, lp.key] for lp in found], "groups": groups},
-                         sort_keys=True)
-    return hashlib.sha256(payload.encode()).hexdigest()
+    return digest({"version": CORRESPONDENCE_VERSION, "config": asdict(config),
+                   "links": [[lp.object_id, lp.link, lp.key] for lp in found], "groups": groups})
 
 
 def _up_to_date(work: Path, fingerprint: str, found: list[LinkPieces]) -> list[TransferRecord] | None:
@@ -606,11 +611,6 @@ def demo_data(out: Path, category: str, count: int = 6, seed: int = 0, *, force:
 
     Folders are named ``<category>_<k>``; every random choice comes from ``seed``.
     """
-    import numpy as np
-
-    from artiaug.demo import DEMO_CATEGORIES, make_demo_asset
-    from artiaug.demo.texture import write_texture
-
     names = {c.lower(): c for c in DEMO_CATEGORIES}
     if category.lower() not in names:
         raise DatasetError(f"no demo objects for category '{category}'", element="--category",

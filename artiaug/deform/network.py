@@ -14,6 +14,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from artiaug.errors import ArtiaugError
+
 
 @dataclass(frozen=True)
 class NetworkConfig:
@@ -91,8 +93,6 @@ def save_checkpoint(path, network: BasisNetwork, record: dict) -> None:
 def load_checkpoint(path, device: torch.device | None = None) -> tuple[BasisNetwork, dict]:
     """The network and its record from :func:`save_checkpoint` (``weights_only=True``)."""
     import pickle
-
-    from artiaug.errors import ArtiaugError
 
     try:
         data = torch.load(path, map_location=device or "cpu", weights_only=True)

@@ -6,6 +6,7 @@ Every artefact a stage writes is named here once. In the work folder (``work/<Ca
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 import tempfile
@@ -44,6 +45,17 @@ SHEET_DIR = "contact_sheets"
 """In an output folder: one contact sheet per reference."""
 EVALUATION_FILE = "evaluation.json"
 """In an evaluation's output folder: every method's scores per seed, and their means."""
+
+
+def digest(*parts: object) -> str:
+    """SHA-256 (hex) of ``parts`` written as sorted JSON (anything JSON cannot hold as its ``str``):
+    the fingerprint by which a stage tells that its inputs and settings have not changed."""
+    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def file_digest(path: Path) -> str:
+    """SHA-256 (hex) of the bytes of the file at ``path``."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def _plain(obj: Any) -> Any:

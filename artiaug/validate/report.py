@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from typing import Literal, get_args
 
 from artiaug.asset import Joint
+from artiaug.errors import ValidationError
 
 Contacts = Literal["geoms", "bodies"]
 """How penetration is measured: every pair of collision meshes, or the deepest contact per body pair."""
@@ -45,18 +46,12 @@ class ValidateConfig:
 
     def __post_init__(self) -> None:
         if any(not 0.0 <= s <= 1.0 for s in self.states):
-            from artiaug.errors import ValidationError
-
             raise ValidationError(f"articulation states {list(self.states)} are not fractions of the range",
                                   element="states", fix="use values between 0 (lower limit) and 1 (upper limit)")
         if self.contacts not in get_args(Contacts):
-            from artiaug.errors import ValidationError
-
             raise ValidationError(f"unknown contact measure '{self.contacts}'", element="--contacts",
                                   fix="use geoms or bodies")
         if self.sapien and importlib.util.find_spec("sapien") is None:
-            from artiaug.errors import ValidationError
-
             raise ValidationError("SAPIEN is not installed", element="--sapien",
                                   fix="pip install 'artiaug[sapien]', or validate without --sapien")
 

@@ -15,7 +15,9 @@ import numpy as np
 
 from artiaug.errors import ValidationError
 from artiaug.io.dataset import URDF_NAME
+from artiaug.validate.pybullet_check import load_pybullet
 from artiaug.validate.report import AssetReport, Check, Penetration, ValidateConfig
+from artiaug.validate.sapien_check import load_sapien
 
 
 @dataclass(frozen=True)
@@ -583,12 +585,8 @@ def validate_asset(folder: Path, config: ValidateConfig | None = None,
         mujoco.set_mju_user_warning(previous)
     report.warnings.extend(messages)
     if config.pybullet:
-        from artiaug.validate.pybullet_check import load_pybullet
-
         report.checks.append(load_pybullet(urdf))
     if config.sapien:
-        from artiaug.validate.sapien_check import load_sapien
-
         report.checks.append(load_sapien(urdf))
     report.passed = all(c.passed for c in report.checks)
     report.seconds = time.perf_counter() - start
