@@ -32,7 +32,7 @@ from artiaug.asset import Asset, Link, SurfaceMesh, Visual
 from artiaug.decompose.convex import plane_equations, signed_distance_bound
 from artiaug.deform.mvc import mean_value_coordinates
 from artiaug.ingest import Part, parts
-from artiaug.simready import Hull, convex_hull, thickened
+from artiaug.simready import Hull, convex_hull, is_flat, thickened
 
 
 @dataclass
@@ -186,6 +186,7 @@ def compose(lay: Layout, displacements: list[np.ndarray], min_thickness: float =
     """
     moved = attach(lay, displacements)
     asset = lay.asset
+    flat = 1e-9 * asset.bbox_diagonal()  # the exporter's own test of a planar visual (make_sim_ready)
     links: dict[str, Link] = {}
     pieces: list[Hull | None] = [None] * len(lay.pieces)
     origin: dict[str, np.ndarray] = {}
@@ -200,6 +201,8 @@ def compose(lay: Layout, displacements: list[np.ndarray], min_thickness: float =
                 meshes = []
                 for k, visual in enumerate(link.visuals):
                     vertices = new[pp.visual_rows[(link_name, k)]]
+                    if is_flat(visual.mesh.vertices, flat):
+                        vertices = _planar_fit(visual.mesh.vertices, vertices)
                     mesh = replace(visual.mesh.with_vertices(vertices), normals=_normals(visual.mesh, vertices))
                     meshes.append(Visual(visual.name, mesh, visual.source))
                 link = Link(link.name, meshes, link.label, link.motion)
@@ -229,6 +232,21 @@ def compose(lay: Layout, displacements: list[np.ndarray], min_thickness: float =
     ordered = {n: links[n] for n in asset.links}
     out = Asset(name or asset.name, ordered, joints, asset.object_id, asset.category, asset.source, dict(asset.meta))
     return out, [p if p is not None else h for p, h in zip(pieces, lay.pieces, strict=True)]
+
+
+def _planar_fit(rest: np.ndarray, moved: np.ndarray) -> np.ndarray:
+    """(N, 3) ``moved`` vertices of a planar visual brought back onto a plane: their least-squares
+    affine image of the (N, 3) ``rest`` vertices' in-plane coordinates.
+
+    A planar visual (a screen, a label, a panel drawn as both faces of a few large triangles)
+    must stay planar: the field bends it between its vertices, and where its two sides are
+    triangulated differently, or its neighbours are meshed more finely, a bent sheet pokes its
+    back (another material) through its front.
+    """
+    centre = rest.mean(axis=0)
+    basis = np.linalg.svd(rest - centre, full_matrices=False)[2][:2]
+    design = np.column_stack([(rest - centre) @ basis.T, np.ones(len(rest))])
+    return design @ np.linalg.lstsq(design, moved, rcond=None)[0]
 
 
 def _extent_ratio(lay: Layout, moved: list[np.ndarray], link: str, axis: np.ndarray) -> float:

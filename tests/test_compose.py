@@ -193,3 +193,55 @@ def test_a_hinge_axis_runs_through_where_the_parent_took_its_two_ends(tmp_path):
             ends = lay.parts[body].points[list(lay.parts[body].axis_rows["hinge"])] @ (np.eye(3) + shear).T
             off = ends - pivot
             assert np.linalg.norm(np.cross(off, turned / np.linalg.norm(turned)), axis=1).max() < 1e-9
+
+
+QUAD_OBJ = """mtllib box.mtl
+v 0 0 0
+v 1 0 0
+v 1 1 0
+v 0 1 0
+usemtl paint
+f 1 2 3
+f 1 3 4
+usemtl raw
+f 1 4 2
+f 2 4 3
+"""
+"""A screen drawn as both sides of one quad, each triangulated along a different diagonal."""
+
+
+def test_a_planar_visual_stays_planar_so_its_back_cannot_poke_through_its_front(tmp_path):
+    """Bent by a field that is not affine, the two sides of a double-sided quad, triangulated along
+    different diagonals, would part and show the back's material in front; the sample's quad stays
+    on one plane, and an affine motion still moves it exactly."""
+    from artiaug.io.dataset import load_object
+    from artiaug.simready import is_flat
+    from tests.conftest import HINGE_URDF, write_hinge
+
+    folder = write_hinge(tmp_path / "hinge")
+    (folder / "textured_objs" / "quad.obj").write_text(QUAD_OBJ)
+    screen = ('<visual name="screen-3"><origin xyz="0 0 0.11"/><geometry>'
+              '<mesh filename="textured_objs/quad.obj" scale="0.1 0.1 0.1"/></geometry></visual>')
+    (folder / "mobility.urdf").write_text(HINGE_URDF.replace('<link name="body">\n', '<link name="body">\n    '
+                                                             + screen + "\n"))
+    asset = load_object(folder)
+    pieces, owner = [], []
+    for name, link in asset.links.items():
+        for visual in link.visuals:
+            pieces.append(convex_hull(visual.mesh.vertices, 1e-3))
+            owner.append(name)
+    lay = layout(asset, pieces, owner)
+    body = lay.part_of("body")
+    quad = next(k for k, v in enumerate(asset.links["body"].visuals) if len(v.mesh.vertices) == 4)
+    rest = asset.links["body"].visuals[quad].mesh.vertices
+    assert is_flat(rest, 1e-12)
+    pp = lay.parts[body]
+    lift = np.zeros_like(pp.points)
+    normal = np.cross(rest[1] - rest[0], rest[2] - rest[0])
+    lift[pp.visual_rows[("body", quad)].start + 2] = 0.02 * normal / np.linalg.norm(normal)  # one corner: a fold
+    bent, _ = compose(lay, [lift if p == body else np.zeros_like(q.points) for p, q in enumerate(lay.parts)])
+    assert is_flat(bent.links["body"].visuals[quad].mesh.vertices, 1e-12)
+    shear = np.array([[1.0, 0.2, 0.0], [0.0, 1.1, 0.0], [0.1, 0.0, 0.9]]) - np.eye(3)
+    moved, _ = compose(lay, [q.points @ shear.T for q in lay.parts])
+    np.testing.assert_allclose(moved.links["body"].visuals[quad].mesh.vertices, rest @ (np.eye(3) + shear).T,
+                               atol=1e-12)
