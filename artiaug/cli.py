@@ -191,7 +191,7 @@ def convert(
 ) -> None:
     """Write one object back, shape unchanged, as a sim-ready URDF + OBJ folder.
 
-    The decomposition takes the [decompose] table of the settings of the object's category
+    The decomposition takes the \\[decompose] table of the settings of the object's category
     (meta.json model_cat), which --threshold and --max-pieces override.
     """
     from dataclasses import replace
@@ -289,7 +289,7 @@ def train(
     seed: Annotated[int | None, typer.Option(help="Random seed (default: settings, 0).")] = None,
     device: DeviceOption = "auto",
 ) -> None:
-    """Fine-tune the basis network on the decomposed pieces of a work folder (the settings' [train] table)."""
+    """Fine-tune the basis network on the decomposed pieces of a work folder (the settings' \\[train] table)."""
     from dataclasses import replace
 
     # deferred: it loads torch (seconds), which --help and the light commands do without
