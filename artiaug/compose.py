@@ -50,6 +50,8 @@ class PartPoints:
             either end of the child's extent along it (where a handle's ends sit in their ears, a
             lid's hinge edge ends); the part's field carries them, and the sample's axis runs
             through them (see :func:`layout`).
+        planar: (link, visual index) -> (N, 3) ``[u, v, 1]``, the in-plane coordinates of the rest
+            vertices of each visual that is planar at rest (see :func:`planar_design`).
     """
 
     part: Part
@@ -58,6 +60,7 @@ class PartPoints:
     piece_rows: dict[int, slice]
     origin_rows: dict[str, int]
     axis_rows: dict[str, tuple[int, int]] = field(default_factory=dict)
+    planar: dict[tuple[str, int], np.ndarray] = field(default_factory=dict)
 
 
 @dataclass
@@ -94,14 +97,17 @@ def layout(asset: Asset, pieces: list[Hull], piece_link: list[str], axis_span: f
     """
     frames = asset.link_transforms()
     tree = parts(asset)
+    flat = 1e-9 * asset.bbox_diagonal()  # the exporter's own test of a planar visual (make_sim_ready)
     out = []
     for part in tree:
-        chunks, visual_rows, piece_rows, origin_rows, axis_rows, row = [], {}, {}, {}, {}, 0
+        chunks, visual_rows, piece_rows, origin_rows, axis_rows, planar, row = [], {}, {}, {}, {}, {}, 0
         for name in part.links:
             for k, visual in enumerate(asset.links[name].visuals):
                 chunks.append(visual.mesh.vertices)
                 visual_rows[(name, k)] = slice(row, row + len(visual.mesh.vertices))
                 row += len(visual.mesh.vertices)
+                if is_flat(visual.mesh.vertices, flat):
+                    planar[(name, k)] = planar_design(visual.mesh.vertices)
         for m, (hull, link) in enumerate(zip(pieces, piece_link, strict=True)):
             if link in part.links:
                 chunks.append(hull.vertices)
@@ -117,7 +123,8 @@ def layout(asset: Asset, pieces: list[Hull], piece_link: list[str], axis_span: f
                 chunks.append(ends)
                 axis_rows[str(tree[c].joint)] = (row, row + 1)
                 row += 2
-        out.append(PartPoints(part, np.concatenate(chunks), visual_rows, piece_rows, origin_rows, axis_rows))
+        out.append(PartPoints(part, np.concatenate(chunks), visual_rows, piece_rows, origin_rows, axis_rows,
+                              planar))
     return Layout(asset, pieces, list(piece_link), out, frames)
 
 
@@ -186,7 +193,6 @@ def compose(lay: Layout, displacements: list[np.ndarray], min_thickness: float =
     """
     moved = attach(lay, displacements)
     asset = lay.asset
-    flat = 1e-9 * asset.bbox_diagonal()  # the exporter's own test of a planar visual (make_sim_ready)
     links: dict[str, Link] = {}
     pieces: list[Hull | None] = [None] * len(lay.pieces)
     origin: dict[str, np.ndarray] = {}
@@ -201,8 +207,9 @@ def compose(lay: Layout, displacements: list[np.ndarray], min_thickness: float =
                 meshes = []
                 for k, visual in enumerate(link.visuals):
                     vertices = new[pp.visual_rows[(link_name, k)]]
-                    if is_flat(visual.mesh.vertices, flat):
-                        vertices = _planar_fit(visual.mesh.vertices, vertices)
+                    design = pp.planar.get((link_name, k))
+                    if design is not None:  # back onto a plane: the moved vertices' affine fit
+                        vertices = design @ np.linalg.lstsq(design, vertices, rcond=None)[0]
                     mesh = replace(visual.mesh.with_vertices(vertices), normals=_normals(visual.mesh, vertices))
                     meshes.append(Visual(visual.name, mesh, visual.source))
                 link = Link(link.name, meshes, link.label, link.motion)
@@ -234,19 +241,18 @@ def compose(lay: Layout, displacements: list[np.ndarray], min_thickness: float =
     return out, [p if p is not None else h for p, h in zip(pieces, lay.pieces, strict=True)]
 
 
-def _planar_fit(rest: np.ndarray, moved: np.ndarray) -> np.ndarray:
-    """(N, 3) ``moved`` vertices of a planar visual brought back onto a plane: their least-squares
-    affine image of the (N, 3) ``rest`` vertices' in-plane coordinates.
+def planar_design(rest: np.ndarray) -> np.ndarray:
+    """(N, 3) ``[u, v, 1]``: in-plane coordinates of the (N, 3) ``rest`` vertices of a planar visual.
 
-    A planar visual (a screen, a label, a panel drawn as both faces of a few large triangles)
-    must stay planar: the field bends it between its vertices, and where its two sides are
-    triangulated differently, or its neighbours are meshed more finely, a bent sheet pokes its
-    back (another material) through its front.
+    :func:`compose` puts such a visual's moved vertices back onto a plane, the least-squares
+    affine image of these coordinates. A planar visual (a screen, a label, a panel drawn as both
+    faces of a few large triangles) must stay planar: the field bends it between its vertices,
+    and where its two sides are triangulated differently a bent sheet pokes its back (another
+    material) through its front.
     """
     centre = rest.mean(axis=0)
     basis = np.linalg.svd(rest - centre, full_matrices=False)[2][:2]
-    design = np.column_stack([(rest - centre) @ basis.T, np.ones(len(rest))])
-    return design @ np.linalg.lstsq(design, moved, rcond=None)[0]
+    return np.column_stack([(rest - centre) @ basis.T, np.ones(len(rest))])
 
 
 def _extent_ratio(lay: Layout, moved: list[np.ndarray], link: str, axis: np.ndarray) -> float:

@@ -45,7 +45,9 @@ def _submeshes(mesh: SurfaceMesh) -> list[tuple[int, np.ndarray]]:
 
 FOVY = 45.0
 """Vertical field of view of the camera, degrees."""
-VIEWS = ((45.0, -25.0), (135.0, -25.0), (250.0, -25.0))
+SHEET_VIEW = (135.0, -25.0)
+"""(azimuth, elevation) in degrees of a picture by default, and of contact sheets."""
+VIEWS = ((45.0, -25.0), SHEET_VIEW, (250.0, -25.0))
 """(azimuth, elevation) in degrees of the views :func:`appearance_difference` and :func:`part_colours` compare."""
 
 
@@ -108,7 +110,8 @@ def scene(asset: Asset):
     return spec
 
 
-def framing(*assets: Asset, azimuth: float = 135.0, elevation: float = -25.0) -> tuple[np.ndarray, float]:
+def framing(*assets: Asset, azimuth: float = SHEET_VIEW[0], elevation: float = SHEET_VIEW[1]
+            ) -> tuple[np.ndarray, float]:
     """Camera target (3,) and distance (metres) that fit every one of ``assets`` in a picture seen
     from ``azimuth`` and ``elevation`` (degrees, MuJoCo's free-camera convention).
 
@@ -131,7 +134,7 @@ def framing(*assets: Asset, azimuth: float = 135.0, elevation: float = -25.0) ->
     return centre, max(distance, 1e-6)
 
 
-def render(asset: Asset, size: int = 256, azimuth: float = 135.0, elevation: float = -25.0,
+def render(asset: Asset, size: int = 256, azimuth: float = SHEET_VIEW[0], elevation: float = SHEET_VIEW[1],
            frame: tuple[np.ndarray, float] | None = None) -> np.ndarray:
     """(size, size, 3) uint8 picture of ``asset`` at rest, framed on ``frame`` (default: its own
     :func:`framing`; pass another object's to compare sizes)."""

@@ -78,8 +78,7 @@ def run(category: str, data: Path | None, work: Path, per_shape: int, shots: int
     entry: dict = {"data": "shared" if data else "demo", "rc": rc, "seconds": round(time.perf_counter() - start, 1)}
     if rc != 0:
         entry["output_tail"] = tail
-        delivered = sorted(p.name for p in (work / "out").glob("*-[0-9]*") if (p / "mobility.urdf").is_file())
-        entry["delivered_before_stop"] = len(delivered)
+        entry["delivered_before_stop"] = sum((p / "mobility.urdf").is_file() for p in (work / "out").glob("*-[0-9]*"))
     report = work / "out" / "report.json"
     if report.is_file():
         summary = json.loads(report.read_text()).get("summary", {})

@@ -10,7 +10,7 @@ import pytest
 
 from artiaug.asset import Asset
 from artiaug.io.export import part_name
-from artiaug.simready import SimReadyConfig, back_sheet_offset, needs_back_sheet
+from artiaug.simready import Hull, SimReadyConfig, back_sheet_offset, convex_hull, needs_back_sheet
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATASET = Path(os.environ.get("ARTIAUG_SHARED_DATASET", ROOT.parent / "shared" / "partnet_mobility" / "dataset"))
@@ -61,6 +61,16 @@ HINGE_URDF = """<?xml version="1.0"?>
   </joint>
 </robot>
 """
+
+
+def one_piece_per_visual(asset: Asset) -> tuple[list[Hull], list[str]]:
+    """The convex hull of every visual of ``asset`` as a piece, and the link each belongs to."""
+    pieces, owner = [], []
+    for name, link in asset.links.items():
+        for visual in link.visuals:
+            pieces.append(convex_hull(visual.mesh.vertices, 1e-3))
+            owner.append(name)
+    return pieces, owner
 
 
 def write_hinge(folder: Path, urdf: str = HINGE_URDF) -> Path:

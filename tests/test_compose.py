@@ -6,7 +6,9 @@ from artiaug.decompose.convex import link_mesh
 from artiaug.deform.cage import fit_cage
 from artiaug.demo import make_demo_asset
 from artiaug.demo.texture import write_texture
-from artiaug.simready import Hull, convex_hull
+from artiaug.io.dataset import load_object
+from artiaug.simready import Hull, convex_hull, is_flat
+from tests.conftest import HINGE_URDF, one_piece_per_visual, write_hinge
 
 
 def _pieces(asset, split: bool = True) -> tuple[list[Hull], list[str]]:
@@ -167,15 +169,8 @@ def test_a_hinge_axis_runs_through_where_the_parent_took_its_two_ends(tmp_path):
     """A lid hinged along its edge: a shear of the body moves one end of the hinge more than the
     other, and the sample's axis follows the sheared hinge line, so the lid stays seated along it;
     with ``axis_span`` 0 the axis keeps its direction."""
-    from artiaug.io.dataset import load_object
-    from tests.conftest import write_hinge
-
     asset = load_object(write_hinge(tmp_path / "hinge"))
-    pieces, owner = [], []
-    for name, link in asset.links.items():
-        for visual in link.visuals:
-            pieces.append(convex_hull(visual.mesh.vertices, 1e-3))
-            owner.append(name)
+    pieces, owner = one_piece_per_visual(asset)
     frames = asset.link_transforms()
     joint = asset.joint("hinge")
     axis = frames["lid"][:3, :3] @ joint.axis
@@ -214,10 +209,6 @@ def test_a_planar_visual_stays_planar_so_its_back_cannot_poke_through_its_front(
     """Bent by a field that is not affine, the two sides of a double-sided quad, triangulated along
     different diagonals, would part and show the back's material in front; the sample's quad stays
     on one plane, and an affine motion still moves it exactly."""
-    from artiaug.io.dataset import load_object
-    from artiaug.simready import is_flat
-    from tests.conftest import HINGE_URDF, write_hinge
-
     folder = write_hinge(tmp_path / "hinge")
     (folder / "textured_objs" / "quad.obj").write_text(QUAD_OBJ)
     screen = ('<visual name="screen-3"><origin xyz="0 0 0.11"/><geometry>'
@@ -225,11 +216,7 @@ def test_a_planar_visual_stays_planar_so_its_back_cannot_poke_through_its_front(
     (folder / "mobility.urdf").write_text(HINGE_URDF.replace('<link name="body">\n', '<link name="body">\n    '
                                                              + screen + "\n"))
     asset = load_object(folder)
-    pieces, owner = [], []
-    for name, link in asset.links.items():
-        for visual in link.visuals:
-            pieces.append(convex_hull(visual.mesh.vertices, 1e-3))
-            owner.append(name)
+    pieces, owner = one_piece_per_visual(asset)
     lay = layout(asset, pieces, owner)
     body = lay.part_of("body")
     quad = next(k for k, v in enumerate(asset.links["body"].visuals) if len(v.mesh.vertices) == 4)

@@ -9,11 +9,10 @@ import pytest
 from artiaug.compose import compose, layout, scaling_displacements
 from artiaug.correct import CollisionField, CorrectConfig, Corrector, Kinematics, depth_gradients
 from artiaug.io.dataset import load_object
-from artiaug.simready import convex_hull
 from artiaug.validate import ValidateConfig
 from artiaug.validate.memory import piece_model
 from artiaug.validate.run import excesses, geom_contacts
-from tests.conftest import HINGE_URDF, write_hinge
+from tests.conftest import HINGE_URDF, one_piece_per_visual, write_hinge
 
 CONFIG = ValidateConfig(pybullet=False)
 POST = ('<visual name="post-3"><origin xyz="0.01 0.125 0.09"/><geometry>'
@@ -27,11 +26,7 @@ def post(tmp_path_factory: pytest.TempPathFactory):
     scales each link along each axis (θ: the six scale factors less one)."""
     urdf = HINGE_URDF.replace('<link name="body">\n', '<link name="body">\n    ' + POST + "\n")
     asset = load_object(write_hinge(tmp_path_factory.mktemp("post") / "post", urdf))
-    pieces, owner = [], []
-    for name, link in asset.links.items():
-        for visual in link.visuals:
-            pieces.append(convex_hull(visual.mesh.vertices, 1e-3))
-            owner.append(name)
+    pieces, owner = one_piece_per_visual(asset)
     lay = layout(asset, pieces, owner)
     names = [n for n in asset.links if asset.links[n].visuals]
 

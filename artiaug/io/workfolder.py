@@ -1,6 +1,7 @@
 """Work-folder artefacts: their names, and JSON files written atomically (temporary file, then rename).
 
-Every artefact a stage writes is named here once. In the work folder (``work/<Category>``):
+Every artefact a stage writes, in the work folder (``work/<Category>``) or in an output folder,
+is named here once; so is the digest by which a stage tells that it is current.
 """
 
 from __future__ import annotations
