@@ -35,20 +35,23 @@ bench: venv
 	$(BIN)/python benchmarks/bench_augment.py --data $(SHARED) --out benchmarks/results/augment.json
 	$(BIN)/python benchmarks/bench_originals.py --data $(SHARED) --out benchmarks/results/originals.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --seed 1 --out benchmarks/results/correct.json
-	# the choices, made at seed 0: the hinge radius and the aim (before the probe and the axis), the probe, the axis
+	# the choices, made at seed 0: the hinge radius and the aim (before the probe and the axis), the probe, the axis,
+	# turning children back to their rest angle
 	for h in 0 0.02 0.05; do \
 	  $(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --categories Scissors,Laptop,Bucket --demo "" \
-	    --methods ours --seed 0 --set hinge=$$h --set correct.probe=0 --set axis_span=0 --work work/bench-hinge \
+	    --methods ours --seed 0 --set hinge=$$h --set correct.probe=0 --set axis_span=0 --set unturn=0 --work work/bench-hinge \
 	    --out benchmarks/results/hinge-$$h.json; \
 	done
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --categories Scissors,Laptop,Bucket --demo "" \
-	  --methods ours --seed 0 --set correct.aim=1.0 --set correct.probe=0 --set axis_span=0 \
+	  --methods ours --seed 0 --set correct.aim=1.0 --set correct.probe=0 --set axis_span=0 --set unturn=0 \
 	  --work work/bench-hinge \
 	  --out benchmarks/results/aim-1.0.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --set correct.probe=0 \
-	  --set axis_span=0 --work work/bench-hinge --out benchmarks/results/probe-0.json
+	  --set axis_span=0 --set unturn=0 --work work/bench-hinge --out benchmarks/results/probe-0.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --set axis_span=0 \
-	  --work work/bench-hinge --out benchmarks/results/axis-0.json
+	  --set unturn=0 --work work/bench-hinge --out benchmarks/results/axis-0.json
+	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --set unturn=0 \
+	  --work work/bench-hinge --out benchmarks/results/unturn-0.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --work work/bench-hinge \
 	  --out benchmarks/results/correct-seed0.json
 	$(BIN)/python benchmarks/bench_appearance.py --data $(SHARED) --out benchmarks/results/appearance.json

@@ -29,7 +29,7 @@ from artiaug.io.workfolder import MODEL_FILE, REPORT_FILE, SETTINGS_FILE, SYNC_F
 from artiaug.settings import Mode, load_settings
 from artiaug.simready import SimReadyConfig
 from artiaug.validate import ValidateConfig
-from artiaug.validate.report import Contacts
+from artiaug.validate.report import Contacts, Others
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Generate simulator-ready articulated objects from a few PartNet-Mobility examples.")
@@ -217,6 +217,8 @@ def validate(
                                               "'artiaug\\[sapien]').")] = False,
     contacts: Annotated[Contacts, typer.Option(help="geoms (every pair of collision meshes) or bodies (deepest "
                                                "contact per body pair).")] = "geoms",
+    others: Annotated[Others, typer.Option(help="Where the other joints sit while one sweeps: limits (at rest, "
+                                           "then at their limits) or rest (at rest only).")] = "limits",
     reference: Annotated[Path | None, typer.Option(help="The asset these were made from (same links, joints and "
                                                         "collision pieces): each sweep's starting pose may be no "
                                                         "deeper than the reference's.")] = None,
@@ -226,7 +228,8 @@ def validate(
     Without --reference, penetration already there at rest is listed (the 'at rest' column) and fails only
     beyond 5% of the diagonal, a part inside another.
     """
-    config = ValidateConfig(steps=steps, tolerance=tolerance, pybullet=pybullet, sapien=sapien, contacts=contacts)
+    config = ValidateConfig(steps=steps, tolerance=tolerance, pybullet=pybullet, sapien=sapien, contacts=contacts,
+                            others=others)
     with _progress("validate", len(asset_dirs)) as step:
         reports = pipeline.validate(asset_dirs, config, progress=step, reference=reference)
     table = Table(title=f"{sum(r.passed for r in reports)}/{len(reports)} assets pass")

@@ -13,7 +13,9 @@ convex pieces, with
   field takes it (parts stay attached); a revolute axis keeps its direction,
   or, where the layout holds its two axis points (a handle between its ears),
   runs through where the parent's field took them,
-- prismatic travel scaled with the child part's extent along its axis.
+- prismatic travel scaled with the child part's extent along its axis,
+- optionally, a revolute child that the deformation turned about its hinge turned
+  back to its reference's rest angle (:func:`hinge_turns`).
 
 :class:`PieceField` is the method's field: each piece's cage deformation,
 blended across the pieces of a part with a smooth partition of unity (no seams
@@ -32,7 +34,7 @@ from artiaug.asset import Asset, Link, SurfaceMesh, Visual
 from artiaug.decompose.convex import plane_equations, signed_distance_bound
 from artiaug.deform.mvc import mean_value_coordinates
 from artiaug.ingest import Part, parts
-from artiaug.simready import Hull, convex_hull, is_flat, thickened
+from artiaug.simready import Hull, convex_hull, is_flat, reposed, thickened
 
 
 @dataclass
@@ -180,7 +182,7 @@ def attach(lay: Layout, displacements: list[np.ndarray]) -> list[np.ndarray]:
 
 def compose(lay: Layout, displacements: list[np.ndarray], min_thickness: float = 2e-3,
             name: str | None = None, limits: dict[str, tuple[float, float]] | None = None,
-            visuals: bool = True) -> tuple[Asset, list[Hull]]:
+            visuals: bool = True, unturn: bool = False) -> tuple[Asset, list[Hull]]:
     """The object and its convex pieces deformed by per-part ``displacements`` (see :func:`attach`).
 
     Returns the new asset (meshes in its object frame at rest, joints moved with
@@ -189,7 +191,8 @@ def compose(lay: Layout, displacements: list[np.ndarray], min_thickness: float =
     moved piece vertices, thickened to ``min_thickness`` metres). With ``visuals``
     False the links keep the reference's visual meshes unmoved and each piece is its
     thickened vertices with no faces (for collision work in MuJoCo, which reads only
-    the pieces, as convex hulls of their vertices, and the joints).
+    the pieces, as convex hulls of their vertices, and the joints). With ``unturn``, every revolute
+    child the displacements turn about its hinge is turned back (:func:`hinge_turns`, :func:`unturned`).
     """
     moved = attach(lay, displacements)
     asset = lay.asset
@@ -238,7 +241,69 @@ def compose(lay: Layout, displacements: list[np.ndarray], min_thickness: float =
         joints.append(replace(joint, **change))
     ordered = {n: links[n] for n in asset.links}
     out = Asset(name or asset.name, ordered, joints, asset.object_id, asset.category, asset.source, dict(asset.meta))
-    return out, [p if p is not None else h for p, h in zip(pieces, lay.pieces, strict=True)]
+    hulls = [p if p is not None else h for p, h in zip(pieces, lay.pieces, strict=True)]
+    return unturned(out, hulls, lay.piece_link, hinge_turns(lay, moved)) if unturn else (out, hulls)
+
+
+def hinge_turns(lay: Layout, displacements: list[np.ndarray]) -> dict[str, float]:
+    """Revolute joint -> the angle (radians, in the joint's sense) by which per-part ``displacements``
+    turn its child part about its axis relative to its parent part.
+
+    PartNet-Mobility stores each object at its own rest angle (one pair of scissors
+    open, another shut), and a deformation towards another object can carry some of
+    that angle: the blade of an open pair turned towards shut. Such a sample at
+    joint value q shows its parts as the reference shows them at q + turn.
+
+    Each part's angle about the (object-frame, rest) axis is the least-squares 2-D rotation
+    between the rest and moved vertices of its convex pieces, each set about its own centroid,
+    projected on the plane normal to the axis; the points correspond one to one, so even a part
+    round about its axis has a well-defined angle. A joint whose child or parent has no pieces
+    is left out.
+    """
+    turns: dict[str, float] = {}
+    for c, child in enumerate(lay.parts):
+        joint = lay.asset.joint(child.part.joint) if child.part.joint else None
+        if joint is None or joint.type != "revolute":
+            continue
+        axis = lay.frames[child.part.top][:3, :3] @ joint.axis
+        axis = axis / np.linalg.norm(axis)
+        basis = np.linalg.svd(np.eye(3) - np.outer(axis, axis))[0][:, :2]
+        if np.linalg.det(np.column_stack([basis, axis])) < 0:
+            basis = basis[:, ::-1]
+        parent = next(p for p, pp in enumerate(lay.parts) if c in pp.part.children)
+        angles = []
+        for p in (c, parent):
+            rows = [np.arange(s.start, s.stop) for s in lay.parts[p].piece_rows.values()]
+            if rows:
+                rows = np.concatenate(rows)
+                angles.append(_turn(lay.parts[p].points[rows], lay.parts[p].points[rows] + displacements[p][rows],
+                                    basis))
+        if len(angles) == 2:
+            turns[joint.name] = angles[0] - angles[1]
+    return turns
+
+
+def _turn(before: np.ndarray, after: np.ndarray, basis: np.ndarray) -> float:
+    """The least-squares rotation angle (radians) from (N, 3) ``before`` to ``after``, each about its
+    centroid, in the plane of the (3, 2) orthonormal ``basis`` (positive from its first column to its second)."""
+    x = (before - before.mean(axis=0)) @ basis
+    y = (after - after.mean(axis=0)) @ basis
+    return float(np.arctan2(np.sum(x[:, 0] * y[:, 1] - x[:, 1] * y[:, 0]), np.sum(x * y)))
+
+
+def unturned(asset: Asset, pieces: list[Hull], piece_link: list[str], turns: dict[str, float]
+             ) -> tuple[Asset, list[Hull]]:
+    """``asset`` and its ``pieces`` (object frame at rest) with the child of every revolute joint in
+    ``turns`` (see :func:`hinge_turns`) turned back about its axis by its turn, parents first:
+    the rest moved to the state that shows the parts as the reference shows them at rest, the limits
+    kept, so they bound the same orientations of the part relative to its parent as the reference's do."""
+    for joint in asset.joints:
+        turn = turns.get(joint.name, 0.0)
+        if joint.type != "revolute" or abs(turn) < 1e-9:
+            continue
+        asset, pieces = reposed(asset, pieces, piece_link, joint.name, -turn)
+        asset = asset.with_limits({joint.name: (joint.lower, joint.upper)})
+    return asset, pieces
 
 
 def planar_design(rest: np.ndarray) -> np.ndarray:

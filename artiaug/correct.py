@@ -19,7 +19,9 @@ sum of squared excesses beyond ``margin`` times the tolerance. MuJoCo's
 convex-convex depth is the exact penetration depth d = max_{x∈A} n·x − min_{y∈B} n·y
 along its contact normal n, whose derivative (envelope theorem) is
 n·(∂x*/∂θ − ∂y*/∂θ) at the two support points. Since posed positions are
-affine in θ, these derivatives are exact (see :class:`Kinematics`).
+affine in θ, these derivatives are exact (see :class:`Kinematics`); where a
+child turned about its hinge is turned back (``unturn``), they hold that
+turn fixed at the current θ.
 
 **The steps.** Gauss-Newton on E, damped towards the smallest change of shape
 (the pieces' mean squared vertex displacement, a quadratic form in the change of θ),
@@ -302,25 +304,27 @@ class Corrector:
     config: CorrectConfig
     reference: StartDepths
     admissible: Callable[[np.ndarray], bool] = lambda theta: True
+    unturn: bool = False
     own_excess: dict[tuple[str, ...], float] = field(default_factory=dict, init=False, repr=False)
 
     @classmethod
     def build(cls, lay: Layout, displace: Displace, params: int, validate: ValidateConfig, thickness: float,
               config: CorrectConfig | None = None, reference: StartDepths | None = None,
-              admissible: Callable[[np.ndarray], bool] | None = None) -> Corrector:
-        """The corrector of ``lay``'s samples; ``reference`` defaults to the starting-pose contacts of
-        ``lay`` undeformed."""
+              admissible: Callable[[np.ndarray], bool] | None = None, unturn: bool = False) -> Corrector:
+        """The corrector of ``lay``'s samples, composed with ``unturn`` (see :func:`~artiaug.compose.compose`);
+        ``reference`` defaults to the starting-pose contacts of ``lay`` undeformed."""
         if reference is None:
             zero = [np.zeros_like(pp.points) for pp in lay.parts]
             reference = start_depths(piece_model(*compose(lay, zero, thickness, visuals=False),
                                                  lay.piece_link).model, validate)
         field = CollisionField.of(lay, displace, params)
         return cls(lay, field, Kinematics.of(lay, field, params), validate, thickness,
-                   config or CorrectConfig(), reference, admissible or (lambda theta: True))
+                   config or CorrectConfig(), reference, admissible or (lambda theta: True), unturn)
 
     def _evaluate(self, theta: np.ndarray, limits: dict[str, tuple[float, float]], target: float
                   ) -> tuple[PieceModel, list[Excess], float]:
-        asset, pieces = compose(self.lay, self.displace(theta), self.thickness, limits=limits, visuals=False)
+        asset, pieces = compose(self.lay, self.displace(theta), self.thickness, limits=limits, visuals=False,
+                                unturn=self.unturn)
         pm = piece_model(asset, pieces, self.lay.piece_link)
         found = excesses(pm.model, self.validate, self.reference, margin=target)
         return pm, found, float(sum((e.new - target) ** 2 for e in found))

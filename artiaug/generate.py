@@ -606,7 +606,8 @@ class _Reference:
         if self.corrector is None:
             self.corrector = Corrector.build(self.lay, self.gen.displace, self.gen.params, settings.validate,
                                              self.thickness, settings.correct, self.memory,
-                                             lambda theta: not self.gen.inverted(self.gen.displace(theta)))
+                                             lambda theta: not self.gen.inverted(self.gen.displace(theta)),
+                                             settings.unturn)
         return self.corrector
 
 
@@ -624,7 +625,8 @@ def attempt(ref: _Reference, index: int, name: str, out: Path, settings: Setting
     rng = seeded_rng(settings.seed, mode, lay.asset.object_id, index)
     drawn, redraws, shrink = gen.draw_valid(rng, settings.max_redraws)
     label = f"{lay.asset.name}_{index:03d}"
-    asset, pieces = compose(lay, drawn.displacements, ref.thickness, name=label, limits=drawn.limits)
+    asset, pieces = compose(lay, drawn.displacements, ref.thickness, name=label, limits=drawn.limits,
+                            unturn=settings.unturn)
     asset.meta = {**lay.asset.meta, "anno_id": name}
     composed = time.perf_counter() - start
     provenance = {"stage": "sample", "mode": mode, "reference": lay.asset.object_id, "index": index,
@@ -680,7 +682,8 @@ def attempt(ref: _Reference, index: int, name: str, out: Path, settings: Setting
         if np.array_equal(fixed.params, params) or gen.inverted(displacements):
             return
         t = time.perf_counter()
-        corrected, corrected_pieces = compose(lay, displacements, ref.thickness, name=label, limits=fixed.limits)
+        corrected, corrected_pieces = compose(lay, displacements, ref.thickness, name=label, limits=fixed.limits,
+                                              unturn=settings.unturn)
         corrected.meta = asset.meta
         composed += time.perf_counter() - t
         kept = asset, pieces

@@ -2,14 +2,15 @@
 
 A file may hold any of these tables (every key optional)::
 
-    [augment]    shots, per_shape, seed, blend, hinge, axis_span, min_quality, max_redraws, sheet, attempts,
-                 trim, min_kept
+    [augment]    shots, per_shape, seed, blend, hinge, axis_span, unturn, min_quality, max_redraws,
+                 sheet, attempts, trim, min_kept
     [correct]    any field of CorrectConfig (enabled, steps, margin, aim, ...)
     [decompose]  any field of DecomposeConfig (threshold, max_pieces, ...)
     [train]      epochs, max_pairs, lr, freeze_encoder
     [sync]       any field of SyncConfig (code_dim, components, covariance_reg, spread, ...)
     [validate]   steps, tolerance, contacts, states (fractions of each other joint's range
-                 at which it sits while one joint sweeps, besides its limits), pybullet,
+                 at which it sits while one joint sweeps, besides its limits), others
+                 ("limits" or "rest": where the other joints sit while one sweeps), pybullet,
                  sapien (every sample also loaded in SAPIEN 3; needs ``artiaug[sapien]``)
 
 A category with no file runs on the defaults; the articulation states then
@@ -66,6 +67,9 @@ class Settings:
             its axis (a handle between its ears, a lid along its hinge) has its sample's axis run
             through the two points where the parent's field takes the ends of that span, so it
             stays seated at both ends; 0 keeps every axis's direction.
+        unturn: a revolute child that a sample's deformation turns about its hinge (the blade of an
+            open pair of scissors carried towards a shut pair's) is turned back, so the sample stores
+            it at its reference's rest angle relative to its parent, where its limits apply.
         min_quality: triangles of the visual meshes and pieces whose quality (twice the area
             over the squared longest edge; 0.87 equilateral) exceeds this must not flip.
         max_redraws: new codes drawn for one sample while it would flip such a triangle.
@@ -87,6 +91,7 @@ class Settings:
     blend: float = 0.1
     hinge: float = 0.02
     axis_span: float = 0.25
+    unturn: bool = True
     min_quality: float = 0.05
     max_redraws: int = 10
     sheet: int = 15

@@ -71,6 +71,18 @@ def _principal(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return centre, vt, extent
 
 
+def reposed(asset: Asset, pieces: list[Hull], piece_link: list[str], name: str, value: float
+             ) -> tuple[Asset, list[Hull]]:
+    """``asset`` and its ``pieces`` (object frame at rest, each on the link named in ``piece_link``)
+    with the rest of joint ``name`` moved to ``value`` (see :meth:`Asset.reposed`): the pieces below
+    it move with their links."""
+    motion = asset.repose_motion(name, value)
+    below = set(asset.subtree(asset.joint(name).child))
+    moved = [Hull(apply(motion, h.vertices), h.faces) if link in below else h
+             for h, link in zip(pieces, piece_link, strict=True)]
+    return asset.reposed(name, value), moved
+
+
 def thickened(points: np.ndarray, min_thickness: float) -> np.ndarray:
     """(N', 3) distinct ``points`` (N, 3), with a copy on each side along every principal direction
     in which they are thinner than ``min_thickness`` metres, so that their hull has that thickness."""

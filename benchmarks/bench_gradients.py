@@ -37,7 +37,8 @@ def _key(e) -> tuple:
 def _depths(state, limits: dict, theta: np.ndarray, settings) -> tuple[object, list]:
     """The piece model of ``state``'s sample at ``theta`` and every contact beyond its allowance."""
     lay, corrector = state.lay, state.corrector
-    asset, pieces = compose(lay, state.gen.displace(theta), state.thickness, limits=limits, visuals=False)
+    asset, pieces = compose(lay, state.gen.displace(theta), state.thickness, limits=limits, visuals=False,
+                            unturn=settings.unturn)
     pm = piece_model(asset, pieces, lay.piece_link)
     return pm, excesses(pm.model, settings.validate, corrector.reference, margin=0.0)
 

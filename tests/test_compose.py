@@ -1,13 +1,14 @@
 import numpy as np
 import pytest
 
-from artiaug.compose import blend_weights, compose, layout, piece_field, scaling_displacements
+from artiaug.compose import blend_weights, compose, hinge_turns, layout, piece_field, scaling_displacements
 from artiaug.decompose.convex import link_mesh
 from artiaug.deform.cage import fit_cage
 from artiaug.demo import make_demo_asset
 from artiaug.demo.texture import write_texture
 from artiaug.io.dataset import load_object
 from artiaug.simready import Hull, convex_hull, is_flat
+from artiaug.transforms import apply, axis_angle, invert, translation
 from tests.conftest import HINGE_URDF, one_piece_per_visual, write_hinge
 
 
@@ -188,6 +189,41 @@ def test_a_hinge_axis_runs_through_where_the_parent_took_its_two_ends(tmp_path):
             ends = lay.parts[body].points[list(lay.parts[body].axis_rows["hinge"])] @ (np.eye(3) + shear).T
             off = ends - pivot
             assert np.linalg.norm(np.cross(off, turned / np.linalg.norm(turned)), axis=1).max() < 1e-9
+
+
+def test_a_child_turned_about_its_hinge_is_turned_back_to_its_rest_angle(tmp_path):
+    """A field that turns the lid 0.4 rad about its hinge (and the body a little less) gives a sample
+    that, at joint value q, shows the lid as the reference shows it at q + 0.4 - 0.1. Turned back,
+    the sample stores the lid at the reference's angle to the body, and keeps the limits, which
+    then bound the same orientations of the lid as in the reference."""
+    asset = load_object(write_hinge(tmp_path / "hinge"))
+    pieces, owner = one_piece_per_visual(asset)
+    lay = layout(asset, pieces, owner)
+    frames = asset.link_transforms()
+    joint = asset.joint("hinge")
+    axis, pivot = frames["lid"][:3, :3] @ joint.axis, frames["lid"][:3, 3]
+
+    def turn(angle: float) -> np.ndarray:
+        return translation(pivot) @ axis_angle(axis, angle) @ translation(-pivot)
+
+    lid, body = lay.part_of("lid"), lay.part_of("body")
+    motion = {lid: turn(0.4), body: turn(0.1)}
+    moved = [apply(motion[p], pp.points) - pp.points for p, pp in enumerate(lay.parts)]
+    assert hinge_turns(lay, moved) == pytest.approx({"hinge": 0.3}, abs=1e-9)
+    plain, _ = compose(lay, moved)
+    back, back_pieces = compose(lay, moved, unturn=True)
+    assert (back.joint("hinge").lower, back.joint("hinge").upper) == (joint.lower, joint.upper)
+
+    def posed_lid(a, q: float) -> np.ndarray:
+        move = a.link_transforms({"hinge": q})["lid"] @ invert(a.link_transforms()["lid"])
+        return apply(move, a.links["lid"].visuals[0].mesh.vertices)
+
+    for q in (joint.lower, -0.7, 0.0):  # the lid, seen from the (turned) body, as in the reference at the same q
+        np.testing.assert_allclose(apply(invert(motion[body]), posed_lid(back, q)), posed_lid(asset, q), atol=1e-9)
+        assert not np.allclose(apply(invert(motion[body]), posed_lid(plain, q)), posed_lid(asset, q), atol=1e-3)
+    m = owner.index("lid")
+    np.testing.assert_allclose(back_pieces[m].vertices.mean(axis=0),
+                               apply(motion[body], pieces[m].vertices).mean(axis=0), atol=1e-9)
 
 
 QUAD_OBJ = """mtllib box.mtl

@@ -1,6 +1,7 @@
 """What the sweep allows and what it does not: a hinge barrel turning in its knuckle, a new contact as deep
 elsewhere on the same two bodies, a buried part, a rest pose outside the limits, a part that jams."""
 
+import dataclasses
 from pathlib import Path
 
 import mujoco
@@ -10,6 +11,7 @@ import pytest
 from artiaug.asset import Asset, Joint, Link
 from artiaug.demo import make_demo_asset
 from artiaug.demo.texture import write_texture
+from artiaug.errors import ArtiaugError
 from artiaug.generate import piece_thickness
 from artiaug.io.export import write_asset
 from artiaug.settings import load_settings
@@ -163,3 +165,48 @@ def test_a_part_resting_at_its_stop_deeper_than_the_reference_settles_where_cont
     assert not excesses(after, CONFIG, reference, 0.5 * CONFIG.tolerance * _diagonal(after, data), sweeps=False)
     shy, _, _ = settle(asset, pieces, owner, CONFIG, reference, steps=20)  # a finer step stops no later
     assert shy.joint("hinge").upper >= joint.upper
+
+
+def _eyeglasses() -> tuple[Asset, list, list[str]]:
+    """A front and two legs hinged behind its ends, each folding flat behind it across the middle: either
+    leg folds clear of the front, but the two legs folded together lie through each other."""
+    front = _box((-0.1, -0.01, 0.0), (0.1, 0.0, 0.04))
+    legs, joints = [], []
+    for name, x, lower, upper in (("left", -0.1, -np.pi / 2, 0.0), ("right", 0.1, 0.0, np.pi / 2)):
+        legs.append(_box((x - 0.005, 0.02, 0.0), (x + 0.005, 0.17, 0.04)))
+        origin = np.eye(4)
+        origin[:3, 3] = (x, 0.015, 0.0)
+        joints.append(Joint(name, "revolute", "front", name, origin, np.array([0.0, 0.0, 1.0]), lower, upper))
+    links = {n: Link(n) for n in ("front", "left", "right")}
+    return Asset("glasses", links, joints), [front, *legs], ["front", "left", "right"]
+
+
+def test_a_contact_only_when_two_legs_fold_trims_one_leg_or_is_left_out_by_the_setting():
+    """``others = "limits"``: the sweep of each leg with the other folded finds the legs through each
+    other (never with the other at rest), and trimming gives up range on one leg only, as little as
+    clears the other's fold; ``others = "rest"``: that combination is not swept, and both legs keep their ranges."""
+    from artiaug.validate.trim import trim_limits
+
+    asset, pieces, owner = _eyeglasses()
+    pm = piece_model(asset, pieces, owner)
+    data = mujoco.MjData(pm.model)
+    mujoco.mj_kinematics(pm.model, data)
+    tol = CONFIG.tolerance * _diagonal(pm.model, data)
+    found = [e for e in excesses(pm.model, CONFIG) if e.new > tol]
+    assert found and all(e.context != "rest" for e in found)
+    trimmed = trim_limits(asset, pieces, owner, CONFIG)
+    assert len(trimmed) == 1
+    (name, (lower, upper)), = trimmed.items()
+    joint = asset.joint(name)
+    assert 0.0 < (upper - lower) / (joint.upper - joint.lower) < 1.0  # short of where it crosses the other's path
+    after = piece_model(asset.with_limits(trimmed), pieces, owner).model
+    assert not [e for e in excesses(after, CONFIG) if e.new > tol]
+
+    rest_only = dataclasses.replace(CONFIG, others="rest")
+    assert not [e for e in excesses(pm.model, rest_only) if e.new > tol]
+    assert trim_limits(asset, pieces, owner, rest_only) == {}
+
+
+def test_an_unknown_state_of_the_other_joints_is_a_clear_error():
+    with pytest.raises(ArtiaugError, match="limits or rest"):
+        ValidateConfig(others="folded")

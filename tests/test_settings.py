@@ -35,6 +35,7 @@ def test_shipped_category_files_load():
     ("[physics]\nx = 1\n", "unknown table"),
     ("[augment\n", "not valid TOML"),
     ("[validate]\nstates = [1.5]\n", "fractions"),
+    ("[validate]\nothers = 'folded'\n", "limits or rest"),
 ])
 def test_bad_settings_name_the_file_and_the_table(tmp_path: Path, text: str, match: str):
     path = tmp_path / "bad.toml"
@@ -48,10 +49,11 @@ def test_extra_articulation_states_join_the_sweep_contexts():
     a = _Joint("a", 0, 0, -1.0, 1.0, False)
     b = _Joint("b", 1, 1, 0.0, 2.0, False)
     c = _Joint("c", 2, 2, 0.0, 4.0, False)
-    plain = dict(_contexts([a, b, c], a))
-    extra = dict(_contexts([a, b, c], a, ValidateConfig(states=(0.5,)).states))
+    plain = dict(_contexts([a, b, c], a, ValidateConfig()))
+    extra = dict(_contexts([a, b, c], a, ValidateConfig(states=(0.5,))))
     assert set(plain) < set(extra)
     assert extra["b=0.5"] == {1: 1.0} and extra["others=0.5"] == {1: 1.0, 2: 2.0}
+    assert dict(_contexts([a, b, c], a, ValidateConfig(states=(0.5,), others="rest"))) == {"rest": {}}
 
 
 def _reference(limits: np.ndarray) -> Reference:

@@ -12,6 +12,9 @@ from artiaug.errors import ValidationError
 Contacts = Literal["geoms", "bodies"]
 """How penetration is measured: every pair of collision meshes, or the deepest contact per body pair."""
 
+Others = Literal["limits", "rest"]
+"""Where the other joints sit while one joint sweeps: at rest and at their limits (and states), or at rest only."""
+
 
 @dataclass(frozen=True)
 class ValidateConfig:
@@ -30,6 +33,11 @@ class ValidateConfig:
         states: extra states of the other joints while one sweeps, as fractions of
             their range (0 lower, 1 upper), each joint alone and all together; the
             limits themselves are always checked.
+        others: ``limits`` sweeps each joint with the other joints at rest, then each alone at
+            each of its limits (and ``states``), then all together, so a contact that only a
+            combination of states makes (an eyeglasses' two legs both folded) fails, and
+            trimming gives up range on one of its joints; ``rest`` sweeps each joint with the
+            others at rest only, so such a contact is left out, and every range is kept.
         rest_limit: without a reference, the rest check fails a body pair penetrating deeper
             than this share of the diagonal at rest (the 61 shared originals reach 2.9%, as
             hinge barrels sit in their knuckles; a part buried in another goes deeper).
@@ -42,6 +50,7 @@ class ValidateConfig:
     sapien: bool = False
     contacts: Contacts = "geoms"
     states: tuple[float, ...] = ()
+    others: Others = "limits"
     rest_limit: float = 0.05
 
     def __post_init__(self) -> None:
@@ -51,6 +60,9 @@ class ValidateConfig:
         if self.contacts not in get_args(Contacts):
             raise ValidationError(f"unknown contact measure '{self.contacts}'", element="--contacts",
                                   fix="use geoms or bodies")
+        if self.others not in get_args(Others):
+            raise ValidationError(f"unknown state of the other joints '{self.others}'", element="[validate] others",
+                                  fix="use limits or rest")
         if self.sapien and importlib.util.find_spec("sapien") is None:
             raise ValidationError("SAPIEN is not installed", element="--sapien",
                                   fix="pip install 'artiaug[sapien]', or validate without --sapien")

@@ -211,10 +211,13 @@ class _Baseline:
         return self.bodies[key] if pair[0] in touching and pair[1] in touching else 0.0
 
 
-def _contexts(joints: list[_Joint], swept: _Joint,
-              states: tuple[float, ...] = ()) -> list[tuple[str, dict[int, float]]]:
-    """States of the other joints for one sweep: at rest, each one alone at each limit (and at each of
-    ``states``, fractions of its range), all at each limit (and state)."""
+def _contexts(joints: list[_Joint], swept: _Joint, config: ValidateConfig) -> list[tuple[str, dict[int, float]]]:
+    """States of the other joints for one sweep: at rest; with ``config.others`` ``limits``, also each one
+    alone at each limit (and at each of ``config.states``, fractions of its range), all at each limit
+    (and state)."""
+    if config.others == "rest":
+        return [("rest", {})]
+    states = config.states
     others = [j for j in joints if j is not swept and not j.continuous]
     levels = [("lower", 0.0), ("upper", 1.0), *((f"{s:g}", s) for s in states if s not in (0.0, 1.0))]
 
@@ -270,7 +273,7 @@ def _starts(model, joints: list[_Joint], config: ValidateConfig) -> Iterator[tup
     for j in joints:
         rest[j.qpos] = j.rest
     for j in joints:
-        for label, fixed in _contexts(joints, j, config.states):
+        for label, fixed in _contexts(joints, j, config):
             base = rest.copy()
             for adr, value in fixed.items():
                 base[adr] = value
@@ -353,7 +356,7 @@ def sweep(model, config: ValidateConfig, report: AssetReport, reference: StartDe
         key = f"{body(a)}|{body(b)}"
         report.rest_contacts[key] = max(report.rest_contacts.get(key, 0.0), c.depth / diagonal)
     found = excesses(model, config, reference)
-    states = sum(len(_contexts(joints, j, config.states)) for j in joints) * config.steps
+    states = sum(len(_contexts(joints, j, config)) for j in joints) * config.steps
     deepest: dict[tuple[str, str, float], float] = {}
     for e in found:
         if not e.start:
@@ -404,20 +407,27 @@ def sweep(model, config: ValidateConfig, report: AssetReport, reference: StartDe
 
 def contact_free_limits(model, config: ValidateConfig, reference: StartDepths | None = None
                         ) -> dict[str, tuple[float, float]]:
-    """Limits trimmed to where contact begins: for every joint whose sweep fails, the widest range
-    about its start (rest clipped into the limits) over which no sweep state of it, in any
-    context, penetrates beyond the tolerance. Joints that pass keep their limits; a continuous
-    joint is left as it is. A failing starting pose cannot be trimmed away and is left for
-    validation to report, and so is a joint with no contact-free values about its start."""
+    """Limits trimmed to where contact begins: for every joint whose sweep fails with the other joints
+    at rest, the widest range about its start (rest clipped into the limits) over which no sweep
+    state of it, in any context, penetrates beyond the tolerance. Where every failure needs the
+    other joints away from rest (two legs that meet only when both fold), one trimmed joint clears
+    it: only the joint whose own trim keeps the largest share of its range is trimmed, further
+    towards its start where the other joints' sweeps still meet it (:func:`_clearing_range`).
+    Joints that pass keep their limits;
+    a continuous joint is left as it is. A failing starting pose cannot be trimmed away and is left
+    for validation to report, and so is a joint with no contact-free values about its start."""
     import mujoco
 
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
     tol = config.tolerance * _diagonal(model, data)
     bad: dict[str, list[float]] = {}
+    alone: set[str] = set()  # joints that fail with the others at rest
     for e in excesses(model, config, reference, margin=tol):
         if not e.start:
             bad.setdefault(e.joint, []).append(e.value)
+            if e.context == "rest":
+                alone.add(e.joint)
     out = {}
     for j in movable_joints(model):
         if j.continuous or j.name not in bad:
@@ -432,7 +442,40 @@ def contact_free_limits(model, config: ValidateConfig, reference: StartDepths | 
         lower = ok[(ok <= s) & (ok > below.max())].min(initial=s) if len(below) else j.lower
         if upper > lower:  # a range with nothing left to keep is for validation to report
             out[j.name] = (float(lower), float(upper))
-    return out
+    if alone & set(out) or not out:
+        return {n: r for n, r in out.items() if n in alone}
+    # contact only in combinations of states: the joint that keeps most of its range gives up the rest
+    joints = {j.name: j for j in movable_joints(model)}
+    name = max(out, key=lambda n: (out[n][1] - out[n][0]) / joints[n].span)
+    kept = _clearing_range(model, config, reference, tol, joints[name], out[name])
+    return {name: kept} if kept is not None else {}
+
+
+def _clearing_range(model, config: ValidateConfig, reference: StartDepths | None, tol: float, joint: _Joint,
+                    first: tuple[float, float], halvings: int = 8) -> tuple[float, float] | None:
+    """The widest range of ``joint`` between its start and the ``first`` trim, shrunk towards the start by
+    bisection, with which no sweep state of any joint fails (the other joints' sweeps meet it at
+    its new limits); None where even the least range tried fails."""
+    index = model.joint(joint.name).id
+    original = model.jnt_range[index].copy()
+
+    def clear(share: float) -> bool:
+        lo, hi = (joint.start + share * (v - joint.start) for v in first)
+        model.jnt_range[index] = (lo, hi)
+        return not any(not e.start for e in excesses(model, config, reference, margin=tol))
+
+    try:
+        if clear(1.0):
+            return first
+        low, high = 0.0, 1.0
+        for _ in range(halvings):
+            mid = (low + high) / 2
+            low, high = (mid, high) if clear(mid) else (low, mid)
+        if low == 0.0:
+            return None
+        return (joint.start + low * (first[0] - joint.start), joint.start + low * (first[1] - joint.start))
+    finally:
+        model.jnt_range[index] = original
 
 
 def _designed_pairs(model, config: ValidateConfig, qpos: np.ndarray) -> set[tuple[int, int]]:

@@ -12,8 +12,7 @@ range to where that contact ends (:func:`settle`).
 from __future__ import annotations
 
 from artiaug.asset import Asset
-from artiaug.simready import Hull
-from artiaug.transforms import apply
+from artiaug.simready import Hull, reposed
 from artiaug.validate.memory import piece_model
 from artiaug.validate.report import ValidateConfig
 from artiaug.validate.run import StartDepths, _diagonal, contact_free_limits, excesses
@@ -71,12 +70,7 @@ def _reposed(asset: Asset, pieces: list[Hull], piece_link: list[str], name: str,
              ) -> tuple[Asset, list[Hull]]:
     """``asset`` and its ``pieces`` with the rest of joint ``name`` moved to ``value``, the limit it
     rested at moved to the new rest (see :meth:`Asset.reposed`)."""
-    joint = asset.joint(name)
-    motion = asset.repose_motion(name, value)
-    below = set(asset.subtree(joint.child))
-    moved = [Hull(apply(motion, h.vertices), h.faces) if link in below else h
-             for h, link in zip(pieces, piece_link, strict=True)]
-    out = asset.reposed(name, value)
+    out, moved = reposed(asset, pieces, piece_link, name, value)
     j = out.joint(name)
     limits = (0.0, j.upper) if value > 0 else (j.lower, 0.0)
     return out.with_limits({name: limits}), moved
