@@ -52,6 +52,9 @@ bench: venv
 	  --set unturn=0 --work work/bench-hinge --out benchmarks/results/axis-0.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --set unturn=0 \
 	  --work work/bench-hinge --out benchmarks/results/unturn-0.json
+	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --categories Scissors,Laptop,Bucket --demo "" \
+	  --methods ours --seed 0 --set correct.margin=0.25 --work work/bench-hinge \
+	  --out benchmarks/results/margin-0.25.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --work work/bench-hinge \
 	  --out benchmarks/results/correct-seed0.json
 	$(BIN)/python benchmarks/bench_appearance.py --data $(SHARED) --out benchmarks/results/appearance.json

@@ -59,6 +59,7 @@ from artiaug.io.workfolder import (
     write_json,
 )
 from artiaug.learning import FINE_TUNE, fine_tune
+from artiaug.metrics import mean_distance
 from artiaug.pipeline import pieces_in_link_frames
 from artiaug.render import RenderError, contact_sheet, framing, render, write_png
 from artiaug.settings import Mode, Settings
@@ -580,13 +581,9 @@ def range_kept(reference: Asset, limits: dict[str, tuple[float, float]]) -> dict
 def _chamfer(a: Asset, b: Asset, count: int = 2048) -> float:
     """Symmetric mean nearest-vertex distance between two versions of one object (same topology),
     as a share of ``a``'s diagonal, on ``count`` vertices drawn alike from both."""
-    from scipy.spatial import cKDTree
-
     va, vb = a.all_vertices(), b.all_vertices()
     rows = np.random.default_rng(0).choice(len(va), min(count, len(va)), replace=False)
-    pa, pb = va[rows], vb[rows]
-    d = 0.5 * (cKDTree(pb).query(pa)[0].mean() + cKDTree(pa).query(pb)[0].mean())
-    return float(d / max(a.bbox_diagonal(), 1e-12))
+    return mean_distance(va[rows], vb[rows]) / max(a.bbox_diagonal(), 1e-12)
 
 
 @dataclass

@@ -40,13 +40,29 @@ def object_cloud(asset: Asset, count: int, rng: np.random.Generator) -> np.ndarr
     return normalise(points)
 
 
+def chamfer(a: np.ndarray, b: np.ndarray) -> float:
+    """Squared Chamfer distance between (N, 3) ``a`` and (M, 3) ``b``: the mean squared nearest
+    distance from a to b plus that from b to a (squared units)."""
+    return _chamfer(a, cKDTree(a), b, cKDTree(b))
+
+
+def _chamfer(pa: np.ndarray, ta: cKDTree, pb: np.ndarray, tb: cKDTree) -> float:
+    return float((tb.query(pa)[0] ** 2).mean() + (ta.query(pb)[0] ** 2).mean())
+
+
+def mean_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """The mean nearest distance from (N, 3) ``a`` to (M, 3) ``b`` and from b to a, halved (not squared:
+    in the points' units)."""
+    return 0.5 * float(cKDTree(b).query(a)[0].mean() + cKDTree(a).query(b)[0].mean())
+
+
 def chamfer_matrix(a: list[np.ndarray], b: list[np.ndarray]) -> np.ndarray:
     """(|a|, |b|) squared Chamfer distances between every cloud of ``a`` and every cloud of ``b``."""
     trees_a, trees_b = [cKDTree(x) for x in a], [cKDTree(x) for x in b]
     out = np.zeros((len(a), len(b)))
     for i, (pa, ta) in enumerate(zip(a, trees_a, strict=True)):
         for j, (pb, tb) in enumerate(zip(b, trees_b, strict=True)):
-            out[i, j] = (tb.query(pa)[0] ** 2).mean() + (ta.query(pb)[0] ** 2).mean()
+            out[i, j] = _chamfer(pa, ta, pb, tb)
     return out
 
 

@@ -28,12 +28,13 @@ import torch
 from harness import machine, parser, peak_rss_mb
 
 from artiaug.decompose.correspond import own_piece
-from artiaug.deform.fit import chamfer, count_inverted, fit_coefficients, prepare_piece
+from artiaug.deform.fit import count_inverted, fit_coefficients, prepare_piece
 from artiaug.deform.mvc import mean_value_coordinates
 from artiaug.deform.network import BasisNetwork, NetworkConfig, load_checkpoint
 from artiaug.deform.train import TrainConfig, predict_bases, prepare_pairs, train
 from artiaug.io.pieces import read_correspondence, read_object_pieces
 from artiaug.learning import FINE_TUNE, PRETRAINED, category_pairs, fine_tune, subsample
+from artiaug.metrics import chamfer
 from artiaug.pipeline import decompose, ingest
 from artiaug.simready import convex_hull
 

@@ -11,7 +11,6 @@ from artiaug.deform.cage import fit_cage, template, winding_numbers
 from artiaug.deform.corpus import SHAPES, make_corpus
 from artiaug.deform.fit import (
     PreparedPiece,
-    chamfer,
     count_inverted,
     deform,
     fit_coefficients,
@@ -23,6 +22,7 @@ from artiaug.deform.network import BasisNetwork, NetworkConfig, load_checkpoint,
 from artiaug.deform.train import TrainConfig, mean_fit, prepare_pairs, train
 from artiaug.errors import ArtiaugError
 from artiaug.learning import FINE_TUNE
+from artiaug.metrics import chamfer
 from artiaug.settings import load_settings
 from artiaug.simready import Hull, convex_hull
 from artiaug.synchronize import SyncConfig

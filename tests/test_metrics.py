@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from artiaug.metrics import chamfer_matrix, coverage, jsd, mmd, normalise, one_nna, score
+from artiaug.metrics import chamfer, chamfer_matrix, coverage, jsd, mean_distance, mmd, normalise, one_nna, score
 
 
 def _shape(rng: np.random.Generator, size: np.ndarray, count: int = 512) -> np.ndarray:
@@ -23,6 +23,18 @@ def test_normalised_clouds_have_a_unit_diagonal_and_centre():
     pts = normalise(np.random.default_rng(1).normal(size=(500, 3)) * [3.0, 1.0, 0.2] + 7.0)
     assert np.linalg.norm(pts.max(0) - pts.min(0)) == pytest.approx(1.0)
     np.testing.assert_allclose((pts.max(0) + pts.min(0)) / 2, 0.0, atol=1e-12)
+
+
+def test_a_cloud_moved_along_a_line_of_its_own_points_is_as_far_as_the_move():
+    """Points on a line 1 mm apart, moved 0.25 mm along it: every nearest distance is 0.25 mm, so the
+    mean distance is 0.25 mm and the squared Chamfer distance twice its square, one matrix entry."""
+    a = np.zeros((100, 3))
+    a[:, 0] = np.arange(100) * 1e-3
+    b = a + [0.25e-3, 0.0, 0.0]
+    b[-1, 0] = a[-1, 0] - 0.25e-3  # the last point turned back, so both ends keep the same distance
+    assert mean_distance(a, b) == pytest.approx(0.25e-3)
+    assert chamfer(a, b) == pytest.approx(2 * 0.25e-3 ** 2)
+    assert chamfer_matrix([a], [b])[0, 0] == pytest.approx(chamfer(a, b))
 
 
 def test_identical_sets_score_perfectly(family):

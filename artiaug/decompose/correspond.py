@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from artiaug.decompose.convex import plane_equations, signed_distance_bound
+from artiaug.metrics import mean_distance
 from artiaug.simready import Hull
 
 _PART_SUFFIX = re.compile(r"(-\d+)?(\.\d+)?$")
@@ -103,15 +104,6 @@ def own_piece(points: np.ndarray, pieces: list[Hull]) -> np.ndarray:
 MIRRORS = np.array([[sx, sy, sz] for sx in (1, -1) for sy in (1, -1) for sz in (1, -1)], dtype=np.float64)
 
 
-def overlay_distance(a: np.ndarray, b: np.ndarray) -> float:
-    """Mean nearest-neighbour distance from (N, 3) ``a`` to (M, 3) ``b`` and back, halved (not squared:
-    how well two normalised parts overlay, for choosing a reflection; the squared Chamfer
-    distance of the deformation stages is :func:`artiaug.deform.fit.chamfer`)."""
-    from scipy.spatial import cKDTree
-
-    return 0.5 * float(cKDTree(b).query(a)[0].mean() + cKDTree(a).query(b)[0].mean())
-
-
 def best_mirror(reference: np.ndarray, target: np.ndarray, prefer_identity: float = 0.1,
                 limit: int = 1024) -> np.ndarray:
     """(3,) axis signs that best overlay normalised ``target`` on normalised ``reference`` points.
@@ -124,7 +116,7 @@ def best_mirror(reference: np.ndarray, target: np.ndarray, prefer_identity: floa
     rng = np.random.default_rng(0)
     a = reference[rng.permutation(len(reference))[:limit]]
     b = target[rng.permutation(len(target))[:limit]]
-    costs = np.array([overlay_distance(a, b * m) for m in MIRRORS])
+    costs = np.array([mean_distance(a, b * m) for m in MIRRORS])
     best = int(costs.argmin())
     return MIRRORS[best] if costs[best] < (1 - prefer_identity) * costs[0] else MIRRORS[0]
 
@@ -151,7 +143,7 @@ def best_pose(reference: np.ndarray, candidates: list[np.ndarray], rest: int, mi
     """
     rng = np.random.default_rng(0)
     a = reference[rng.permutation(len(reference))[:limit]]
-    costs = [overlay_distance(a, points[rng.permutation(len(points))[:limit]] * mirror) for points in candidates]
+    costs = [mean_distance(a, points[rng.permutation(len(points))[:limit]] * mirror) for points in candidates]
     best = int(np.argmin(costs))
     return best if costs[best] < (1 - prefer_rest) * costs[rest] else rest
 

@@ -20,6 +20,7 @@ from artiaug.deform import FIT_RIDGE, FIT_ROUNDS
 from artiaug.deform.cage import fit_cage
 from artiaug.deform.mvc import mean_value_coordinates
 from artiaug.deform.network import Frame, normalise
+from artiaug.metrics import chamfer
 from artiaug.simready import Hull
 
 DEGENERATE_QUALITY = 1e-3
@@ -62,11 +63,6 @@ def prepare_piece(piece: Hull, count: int, rng: np.random.Generator) -> Prepared
 def displacement_basis(weights: np.ndarray, bases: np.ndarray) -> np.ndarray:
     """(N, 3, K) point displacement per unit coefficient: Phi (N, 42) applied to bases (K, 42, 3)."""
     return np.einsum("nv,kvd->ndk", weights, bases)
-
-
-def chamfer(a: np.ndarray, b: np.ndarray) -> float:
-    """Squared Chamfer distance: mean squared nearest distance a -> b plus b -> a."""
-    return float((cKDTree(b).query(a)[0] ** 2).mean() + (cKDTree(a).query(b)[0] ** 2).mean())
 
 
 def solve_coefficients(points: np.ndarray, weights: np.ndarray, bases: np.ndarray, target: np.ndarray,

@@ -22,8 +22,9 @@ import numpy as np
 import torch
 
 from artiaug.deform import FIT_RIDGE, FIT_ROUNDS
-from artiaug.deform.fit import PreparedPiece, chamfer, deform, fit_coefficients, prepare_piece
+from artiaug.deform.fit import PreparedPiece, deform, fit_coefficients, prepare_piece
 from artiaug.deform.network import BasisNetwork
+from artiaug.metrics import chamfer
 from artiaug.simready import Hull
 
 log = logging.getLogger(__name__)
