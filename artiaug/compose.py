@@ -270,9 +270,8 @@ def hinge_turns(lay: Layout, displacements: list[np.ndarray]) -> dict[str, float
         basis = np.linalg.svd(np.eye(3) - np.outer(axis, axis))[0][:, :2]
         if np.linalg.det(np.column_stack([basis, axis])) < 0:
             basis = basis[:, ::-1]
-        parent = next(p for p, pp in enumerate(lay.parts) if c in pp.part.children)
         angles = []
-        for p in (c, parent):
+        for p in (c, lay.part_of(joint.parent)):
             rows = [np.arange(s.start, s.stop) for s in lay.parts[p].piece_rows.values()]
             if rows:
                 rows = np.concatenate(rows)

@@ -30,7 +30,7 @@ def test_a_cloud_moved_along_a_line_of_its_own_points_is_as_far_as_the_move():
     mean distance is 0.25 mm and the squared Chamfer distance twice its square, one matrix entry."""
     a = np.zeros((100, 3))
     a[:, 0] = np.arange(100) * 1e-3
-    b = a + [0.25e-3, 0.0, 0.0]
+    b = a + np.array([0.25e-3, 0.0, 0.0])
     b[-1, 0] = a[-1, 0] - 0.25e-3  # the last point turned back, so both ends keep the same distance
     assert mean_distance(a, b) == pytest.approx(0.25e-3)
     assert chamfer(a, b) == pytest.approx(2 * 0.25e-3 ** 2)

@@ -413,9 +413,9 @@ def contact_free_limits(model, config: ValidateConfig, reference: StartDepths | 
     other joints away from rest (two legs that meet only when both fold), one trimmed joint clears
     it: only the joint whose own trim keeps the largest share of its range is trimmed, further
     towards its start where the other joints' sweeps still meet it (:func:`_clearing_range`).
-    Joints that pass keep their limits;
-    a continuous joint is left as it is. A failing starting pose cannot be trimmed away and is left
-    for validation to report, and so is a joint with no contact-free values about its start."""
+    Joints that pass keep their limits; a continuous joint is left as it is. A failing starting
+    pose cannot be trimmed away and is left for validation to report, and so is a joint with no
+    contact-free values about its start."""
     import mujoco
 
     data = mujoco.MjData(model)
@@ -429,7 +429,8 @@ def contact_free_limits(model, config: ValidateConfig, reference: StartDepths | 
             if e.context == "rest":
                 alone.add(e.joint)
     out = {}
-    for j in movable_joints(model):
+    joints = {j.name: j for j in movable_joints(model)}
+    for j in joints.values():
         if j.continuous or j.name not in bad:
             continue
         values = j.values(config.steps)
@@ -445,7 +446,6 @@ def contact_free_limits(model, config: ValidateConfig, reference: StartDepths | 
     if alone & set(out) or not out:
         return {n: r for n, r in out.items() if n in alone}
     # contact only in combinations of states: the joint that keeps most of its range gives up the rest
-    joints = {j.name: j for j in movable_joints(model)}
     name = max(out, key=lambda n: (out[n][1] - out[n][0]) / joints[n].span)
     kept = _clearing_range(model, config, reference, tol, joints[name], out[name])
     return {name: kept} if kept is not None else {}
@@ -459,9 +459,12 @@ def _clearing_range(model, config: ValidateConfig, reference: StartDepths | None
     index = model.joint(joint.name).id
     original = model.jnt_range[index].copy()
 
-    def clear(share: float) -> bool:
+    def shrunk(share: float) -> tuple[float, float]:
         lo, hi = (joint.start + share * (v - joint.start) for v in first)
-        model.jnt_range[index] = (lo, hi)
+        return lo, hi
+
+    def clear(share: float) -> bool:
+        model.jnt_range[index] = shrunk(share)
         return not any(not e.start for e in excesses(model, config, reference, margin=tol))
 
     try:
@@ -473,7 +476,7 @@ def _clearing_range(model, config: ValidateConfig, reference: StartDepths | None
             low, high = (mid, high) if clear(mid) else (low, mid)
         if low == 0.0:
             return None
-        return (joint.start + low * (first[0] - joint.start), joint.start + low * (first[1] - joint.start))
+        return shrunk(low)
     finally:
         model.jnt_range[index] = original
 
