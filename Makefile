@@ -36,24 +36,31 @@ bench: venv
 	$(BIN)/python benchmarks/bench_originals.py --data $(SHARED) --out benchmarks/results/originals.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --seed 1 --out benchmarks/results/correct.json
 	# the choices, made at seed 0: the hinge radius and the aim (before the probe and the axis), the probe, the axis,
-	# turning children back to their rest angle
+	# turning children back to their rest angle, pulling the correction towards the draw
 	for h in 0 0.02 0.05; do \
 	  $(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --categories Scissors,Laptop,Bucket --demo "" \
-	    --methods ours --seed 0 --set hinge=$$h --set correct.probe=0 --set axis_span=0 --set unturn=0 --work work/bench-hinge \
+	    --methods ours --seed 0 --set hinge=$$h --set correct.probe=0 --set axis_span=0 --set unturn=0 \
+	    --set correct.anchor=0 --set correct.damping=0.001 --work work/bench-hinge \
 	    --out benchmarks/results/hinge-$$h.json; \
 	done
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --categories Scissors,Laptop,Bucket --demo "" \
 	  --methods ours --seed 0 --set correct.aim=1.0 --set correct.probe=0 --set axis_span=0 --set unturn=0 \
-	  --work work/bench-hinge \
+	  --set correct.anchor=0 --set correct.damping=0.001 --work work/bench-hinge \
 	  --out benchmarks/results/aim-1.0.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --set correct.probe=0 \
-	  --set axis_span=0 --set unturn=0 --work work/bench-hinge --out benchmarks/results/probe-0.json
+	  --set axis_span=0 --set unturn=0 --set correct.anchor=0 --set correct.damping=0.001 --work work/bench-hinge \
+	  --out benchmarks/results/probe-0.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --set axis_span=0 \
-	  --set unturn=0 --work work/bench-hinge --out benchmarks/results/axis-0.json
+	  --set unturn=0 --set correct.anchor=0 --set correct.damping=0.001 --work work/bench-hinge \
+	  --out benchmarks/results/axis-0.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --set unturn=0 \
-	  --work work/bench-hinge --out benchmarks/results/unturn-0.json
+	  --set correct.anchor=0 --set correct.damping=0.001 --work work/bench-hinge --out benchmarks/results/unturn-0.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --categories Scissors,Laptop,Bucket --demo "" \
-	  --methods ours --seed 0 --set correct.margin=0.25 --work work/bench-hinge \
+	  --methods ours --seed 0 --set correct.anchor=0 --set correct.damping=0.001 --work work/bench-hinge \
+	  --out benchmarks/results/anchor-0.json
+	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --categories Scissors,Laptop,Bucket --demo "" \
+	  --methods ours --seed 0 --set correct.margin=0.25 --set correct.anchor=0 --set correct.damping=0.001 \
+	  --work work/bench-hinge \
 	  --out benchmarks/results/margin-0.25.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --work work/bench-hinge \
 	  --out benchmarks/results/correct-seed0.json
@@ -68,7 +75,8 @@ bench: venv
 	for c in Laptop Bucket; do \
 	  $(BIN)/artiaug evaluate $(SHARED) --category $$c --per-shape 40 --out work/evaluate/$$c --work work/evaluate/work-$$c && \
 	  cp work/evaluate/$$c/evaluation.json benchmarks/results/evaluate-$$c.json && \
-	  cp work/evaluate/$$c/$$c.md benchmarks/results/evaluate-$$c.md; \
+	  cp work/evaluate/$$c/$$c.md benchmarks/results/evaluate-$$c.md && \
+	  $(BIN)/python benchmarks/bench_nearest.py --data $(SHARED) work/evaluate/$$c --out benchmarks/results/nearest-$$c.json; \
 	done
 
 augment: venv

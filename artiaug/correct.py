@@ -23,10 +23,13 @@ affine in θ, these derivatives are exact (see :class:`Kinematics`); where a
 child turned about its hinge is turned back (``unturn``), they hold that
 turn fixed at the current θ.
 
-**The steps.** Gauss-Newton on E, damped towards the smallest change of shape
-(the pieces' mean squared vertex displacement, a quadratic form in the change of θ),
-aiming each excess below the margin (``aim``) so that it crosses it, with a
-step halved until E decreases. Where no halving lowers E (MuJoCo's contact
+**The steps.** Gauss-Newton on E, aiming each excess below the margin (``aim``)
+so that it crosses it, each step also pulled towards the drawn θ₀ (``anchor``):
+it minimises the linearised squared excesses plus ``damping`` times the squared
+distance from θ₀ in the shape metric (the pieces' mean squared vertex
+displacement, a quadratic form in θ − θ₀), so the correction ends at the
+clear code nearest the draw it can find rather than wherever its path led;
+a step is halved until E decreases. Where no halving lowers E (MuJoCo's contact
 normal is not always the penetration direction, so the step can point the
 wrong way), the step follows a forward-difference gradient of E as MuJoCo
 measures it instead (``probe``). It stops when no contact exceeds the margin,
@@ -58,6 +61,10 @@ from artiaug.validate import ValidateConfig
 from artiaug.validate.memory import PieceModel, piece_model
 from artiaug.validate.run import Excess, StartDepths, excesses, start_depths
 
+AT_MARGIN = 0.1
+"""With ``anchor``, a contact within this share of the margin beyond it counts as at the margin: the
+pull towards the drawn θ settles an excess onto the margin from above instead of through it."""
+
 Displace = Callable[[np.ndarray], list[np.ndarray]]
 """θ (P,) -> per part (N_p, 3) displacements of :class:`~artiaug.compose.Layout` points, metres; linear."""
 
@@ -75,7 +82,8 @@ class CorrectConfig:
             ``retreat`` halvings at most (0: never), keeping at least ``min_share`` of θ.
         min_share: the least share of θ a retreat keeps; below it the sample stays failed.
         damping: weight of the change of shape against the squared excesses, relative to the
-            mean squared gradient (small: the steps are Gauss-Newton steps).
+            mean squared gradient: of the distance from the drawn θ (``anchor``), else of the step.
+        anchor: pull every step towards the drawn θ, not only keep the step short.
         aim: each step aims every excess at ``aim`` x the margin, so that it crosses the margin in
             a step or two instead of approaching it from above (1: aim at the margin itself).
         jam: a sample whose only failure after correction is a part that jams in the driven
@@ -88,12 +96,13 @@ class CorrectConfig:
     enabled: bool = True
     steps: int = 10
     margin: float = 0.5
-    damping: float = 1e-3
+    damping: float = 0.1
     retreat: int = 8
     min_share: float = 0.5
     aim: float = 0.5
     jam: float = 0.25
     probe: float = 1e-2
+    anchor: bool = True
 
     def __post_init__(self) -> None:
         if (self.steps < 0 or not 0.0 <= self.margin < 1.0 or self.damping < 0 or self.retreat < 0
@@ -326,7 +335,8 @@ class Corrector:
         asset, pieces = compose(self.lay, self.displace(theta), self.thickness, limits=limits, visuals=False,
                                 unturn=self.unturn)
         pm = piece_model(asset, pieces, self.lay.piece_link)
-        found = excesses(pm.model, self.validate, self.reference, margin=target)
+        near = AT_MARGIN if self.config.anchor else 0.0
+        found = excesses(pm.model, self.validate, self.reference, margin=target * (1.0 + near))
         return pm, found, float(sum((e.new - target) ** 2 for e in found))
 
     def _line_search(self, theta: np.ndarray, step: np.ndarray, energy: float,
@@ -372,6 +382,7 @@ class Corrector:
         diagonal = self.lay.asset.bbox_diagonal()
         target = (self.config.margin if margin is None else margin) * self.validate.tolerance * diagonal
         theta = np.asarray(theta, np.float64).copy()
+        drawn = theta.copy()
         pm, found, energy = self._evaluate(theta, limits, target)
         before = (energy, max((e.new for e in found), default=0.0) / diagonal)
         history = [energy]
@@ -380,7 +391,8 @@ class Corrector:
             grads = depth_gradients(pm, self.lay, self.kinematics, theta, found)
             residual = np.array([e.new - self.config.aim * target for e in found])
             mu = self.config.damping * max(float((grads**2).sum()) / max(grads.shape[1], 1), 1e-30)
-            step = -np.linalg.solve(grads.T @ grads + mu * self.kinematics.metric, grads.T @ residual)
+            rhs = grads.T @ residual + (mu * self.kinematics.metric @ (theta - drawn) if self.config.anchor else 0.0)
+            step = -np.linalg.solve(grads.T @ grads + mu * self.kinematics.metric, rhs)
             taken = self._line_search(theta, step, energy, limits, target)
             if taken is None and self.config.probe > 0:
                 taken = self._line_search(theta, self._probe_step(theta, energy, limits, target),

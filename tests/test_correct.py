@@ -108,6 +108,28 @@ def test_a_sample_already_clear_is_left_as_it_is(post):
     assert np.array_equal(result.params, np.zeros(params))
 
 
+def test_pulled_towards_the_draw_the_correction_changes_the_shape_less(post):
+    """Six draws of the family, each swinging the lid into the post: corrected with every step pulled
+    towards the drawn θ (``anchor``), each clears the sweep and moves the shape, in the metric of
+    vertex displacement, no further than without the pull, and less over the six."""
+    lay, displace, params = post
+    limits = {"hinge": (-1.5, 0.0)}
+    admissible = lambda theta: bool(np.all(theta > -0.5))  # noqa: E731
+    rng = np.random.default_rng(0)
+    moved = {True: [], False: []}
+    for _ in range(6):
+        drawn = rng.uniform(-0.15, 0.15, params)
+        for anchor in (True, False):
+            corrector = Corrector.build(lay, displace, params, CONFIG, 1e-3, CorrectConfig(steps=20, anchor=anchor),
+                                        admissible=admissible)
+            result = corrector.correct(drawn, limits)
+            assert result.excess[0] > CONFIG.tolerance and result.clear and result.scale == 1.0
+            change = result.params - drawn
+            moved[anchor].append(float(change @ corrector.kinematics.metric @ change))
+    assert all(a <= b * (1 + 1e-9) for a, b in zip(moved[True], moved[False], strict=True))
+    assert sum(moved[True]) < 0.9 * sum(moved[False])
+
+
 def test_a_retreat_goes_no_deeper_than_halfway_from_the_references_own_contact_to_the_tolerance(post):
     """The reference's lid grazes the post at its lower limit; a sample whose lid swings far into it,
     corrected by retreat alone, keeps the largest share of its range whose deepest contact is at most
