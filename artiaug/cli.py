@@ -1,7 +1,7 @@
 """The ``artiaug`` command line: one thin command per stage.
 
 Each command parses options, builds the stage's config, calls one function of
-:mod:`artiaug.pipeline`, and prints a summary table. Errors of the
+:mod:`artiaug.stages`, and prints a summary table. Errors of the
 :class:`~artiaug.errors.ArtiaugError` family are caught here only, printed as
 one line, and end the program with status 2; a failed validation ends it with 1.
 """
@@ -22,12 +22,24 @@ from rich.logging import RichHandler
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from artiaug import pipeline
 from artiaug.errors import ArtiaugError
 from artiaug.io.dataset import read_meta
-from artiaug.io.workfolder import MODEL_FILE, REPORT_FILE, SETTINGS_FILE, SYNC_FILE, TRAIN_FILE, read_json, write_json
+from artiaug.io.workfolder import (
+    DECOMPOSE_FILE,
+    INGEST_FILE,
+    MODEL_FILE,
+    REPORT_FILE,
+    SETTINGS_FILE,
+    SYNC_FILE,
+    TRAIN_FILE,
+    read_json,
+    write_json,
+)
 from artiaug.settings import Mode, load_settings
 from artiaug.simready import SimReadyConfig
+from artiaug.stages import convert as convert_stage
+from artiaug.stages import decompose as decompose_stage
+from artiaug.stages import ingest as ingest_stage
 from artiaug.validate import ValidateConfig
 from artiaug.validate.report import Contacts, Others
 
@@ -88,9 +100,9 @@ def ingest(
     work: WorkOption = None,
 ) -> None:
     """Read a category's objects, group them by kinematic structure and match their links."""
-    work = work or pipeline.default_work(category)
+    work = work or ingest_stage.default_work(category)
     with _progress("ingest", None) as step:
-        summary = pipeline.ingest(data, category, work, progress=step)
+        summary = ingest_stage.ingest(data, category, work, progress=step)
     table = Table(title=f"{category}: {len(summary.objects)} objects taken, {len(summary.skipped)} skipped")
     for col in ("object", "links", "joints", "faces", "group"):
         table.add_column(col)
@@ -103,7 +115,7 @@ def ingest(
         console.print(f"group {i} {g.signature}: {len(g.members)} objects, parts {', '.join(g.part_keys)}")
     for skip in summary.skipped:
         console.print(f"[yellow]skipped[/] {skip.folder}: {skip.reason}", highlight=False)
-    console.print(f"wrote {work / pipeline.INGEST_FILE}")
+    console.print(f"wrote {work / INGEST_FILE}")
 
 
 def _work(work: Path | None, category: str | None) -> Path:
@@ -111,8 +123,8 @@ def _work(work: Path | None, category: str | None) -> Path:
     if work:
         return work
     if category:
-        return pipeline.default_work(category)
-    found = sorted(p.parent for p in Path("work").glob(f"*/{pipeline.INGEST_FILE}"))
+        return ingest_stage.default_work(category)
+    found = sorted(p.parent for p in Path("work").glob(f"*/{INGEST_FILE}"))
     if len(found) != 1:
         raise ArtiaugError(f"{len(found)} ingested work folders under work/", element="--work",
                            fix="pass --work or --category")
@@ -137,13 +149,13 @@ def decompose(
     from dataclasses import replace
 
     work = _work(work, category)
-    ingested = pipeline.read_ingest(work)
-    config = load_settings(ingested["category"], settings).decompose
+    ingested = ingest_stage.read_ingest(work)
+    config = load_settings(ingested.category, settings).decompose
     given = {"threshold": threshold, "max_pieces": max_pieces, "seed": seed}
     config = replace(config, **{k: v for k, v in given.items() if v is not None})
-    links = sum(len(rec["links"]) for rec in ingested["objects"])
+    links = sum(len(rec.links) for rec in ingested.objects)
     with _progress("decompose", links) as step:
-        summary = pipeline.decompose(work, config, jobs=jobs, progress=step)
+        summary = decompose_stage.decompose(work, config, jobs=jobs, progress=step)
     table = Table(title=f"{summary.category}: {sum(len(lp.pieces) for lp in summary.links)} pieces in "
                         f"{len(summary.links)} links")
     for col in ("object", "pieces per link", "faces", "seconds", "cached"):
@@ -165,7 +177,7 @@ def decompose(
                   f"for {'-' if agreement is None else f'{agreement:.1%}'} of pieces"
                   f"{f' (most often missed: {misses})' if misses else ''}; "
                   f"pieces {summary.seconds_pieces:.1f} s, transfer {summary.seconds_transfer:.1f} s")
-    console.print(f"wrote {work / pipeline.DECOMPOSE_FILE}")
+    console.print(f"wrote {work / DECOMPOSE_FILE}")
 
 
 @app.command()
@@ -175,8 +187,8 @@ def convert(
     out_dir: Annotated[Path, typer.Argument(help="Folder to write (must not exist unless --force).")],
     force: Annotated[bool, typer.Option(help="Replace an existing output folder.")] = False,
     density: Annotated[float, typer.Option(help="Density for link masses, kg/m^3.")] = 500.0,
-    collision: Annotated[pipeline.Collision, typer.Option(help="pieces (convex pieces per link) or hull "
-                                                              "(one per visual).")]
+    collision: Annotated[convert_stage.Collision, typer.Option(help="pieces (convex pieces per link) or hull "
+                                                                    "(one per visual).")]
     = "pieces",
     threshold: Annotated[float | None, typer.Option(help="CoACD concavity threshold for --collision pieces "
                                                          "(default: settings, 0.05).")] = None,
@@ -199,9 +211,9 @@ def convert(
     decompose = load_settings(str(read_meta(object_dir).get("model_cat", "")), settings).decompose
     decompose = replace(decompose, threshold=decompose.threshold if threshold is None else threshold,
                         max_pieces=max_pieces or decompose.max_pieces)
-    out = pipeline.convert(object_dir, out_dir, config=SimReadyConfig(density=density), force=force,
-                           collision=collision, decompose_config=decompose,
-                           refine=pipeline.FINE_PIECES if refine else None, trim=trim_limits)
+    out = convert_stage.convert(object_dir, out_dir, config=SimReadyConfig(density=density), force=force,
+                                collision=collision, decompose_config=decompose,
+                                refine=convert_stage.FINE_PIECES if refine else None, trim=trim_limits)
     console.print(f"wrote {out}")
 
 
@@ -231,7 +243,7 @@ def validate(
     config = ValidateConfig(steps=steps, tolerance=tolerance, pybullet=pybullet, sapien=sapien, contacts=contacts,
                             others=others)
     with _progress("validate", len(asset_dirs)) as step:
-        reports = pipeline.validate(asset_dirs, config, progress=step, reference=reference)
+        reports = convert_stage.validate(asset_dirs, config, progress=step, reference=reference)
     table = Table(title=f"{sum(r.passed for r in reports)}/{len(reports)} assets pass")
     for col in ("asset", "result", "worst new penetration", "at rest", "APD x10^2", "detail"):
         table.add_column(col)
@@ -270,7 +282,7 @@ def pretrain(
     """Train the basis network from scratch on the transfer corpus."""
     # deferred: it loads torch (seconds), which --help and the light commands do without
     from artiaug.deform.train import TrainConfig
-    from artiaug.learning import pretrain as run
+    from artiaug.stages.train import pretrain as run
 
     with _epoch_progress("pretrain") as bar:
         task = bar.add_task("pretrain", total=epochs, loss="-")
@@ -296,10 +308,10 @@ def train(
     from dataclasses import replace
 
     # deferred: it loads torch (seconds), which --help and the light commands do without
-    from artiaug.learning import FINE_TUNE, fine_tune
+    from artiaug.stages.train import FINE_TUNE, fine_tune
 
     work = _work(work, category)
-    resolved = load_settings(pipeline.read_ingest(work)["category"], settings)
+    resolved = load_settings(ingest_stage.read_ingest(work).category, settings)
     config = replace(FINE_TUNE, epochs=epochs or resolved.train.epochs, lr=resolved.train.lr,
                      freeze_encoder=resolved.train.freeze_encoder, seed=resolved.seed if seed is None else seed)
     with _epoch_progress("train") as bar:
@@ -333,7 +345,7 @@ def demo_data(
 ) -> None:
     """Write procedural objects in PartNet-Mobility layout (no dataset needed)."""
     with _progress("demo-data", count) as step:
-        written = pipeline.demo_data(out, category, count, seed, force=force, progress=step)
+        written = ingest_stage.demo_data(out, category, count, seed, force=force, progress=step)
     console.print(f"wrote {len(written)} {category} objects under {out}")
 
 
@@ -363,11 +375,8 @@ def _stages() -> Iterator[Callable[[str, int | None], Callable[[str], None]]]:
 
 def _members(work: Path) -> list[str]:
     """The training shots of a work folder: those ``train`` fine-tuned on, else the largest group."""
-    # deferred: it loads torch (seconds), which --help and the light commands do without
-    from artiaug.generate import split
-
     members = read_json(work / TRAIN_FILE).get("members") if (work / TRAIN_FILE).is_file() else None
-    return list(members) if members else split(pipeline.read_ingest(work), 10**6)[0]
+    return list(members) if members else ingest_stage.split(ingest_stage.read_ingest(work), 10**6)[0]
 
 
 @app.command()
@@ -381,11 +390,11 @@ def sync(
 ) -> None:
     """Per-piece coefficients towards every shot, synchronized into global codes, and their Gaussian mixture."""
     # deferred: it loads torch (seconds), which --help and the light commands do without
-    from artiaug.generate import sync as run
+    from artiaug.stages.sync import sync as run
 
     work = _work(work, category)
     members = _members(work)
-    config = load_settings(pipeline.read_ingest(work)["category"], settings).sync
+    config = load_settings(ingest_stage.read_ingest(work).category, settings).sync
     with _progress("sync", len(members)) as step:
         records = run(work, members, config, seed=seed, device=device, progress=step)
     table = Table(title=f"synchronized {len(records)} references")
@@ -401,7 +410,7 @@ def sync(
 def _sample_table(title: str, records: list) -> None:
     """Per reference: attempts, first-try passes, passes after correction (and trimming), rejections by check."""
     # deferred: it loads torch (seconds), which --help and the light commands do without
-    from artiaug.generate import rejection_reasons
+    from artiaug.stages.sample import rejection_reasons
 
     table = Table(title=title)
     for col in ("reference", "attempts", "first try", "corrected", "trimmed", "accepted", "rejected by",
@@ -436,20 +445,28 @@ def sample(
     """Draw codes, deform every reference, export and validate each sample, correct those whose parts pass
     through each other, and draw again for rejected ones up to the attempt cap (failures go to rejected/)."""
     # deferred: it loads torch (seconds), which --help and the light commands do without
-    from artiaug.generate import sample as run
+    from artiaug.stages.sample import sample as run
 
     work = _work(work, category)
-    ingested = pipeline.read_ingest(work)
-    resolved = _with_correction(load_settings(ingested["category"], settings, per_shape=per_shape, seed=seed),
+    ingested = ingest_stage.read_ingest(work)
+    resolved = _with_correction(load_settings(ingested.category, settings, per_shape=per_shape, seed=seed),
                                 correct)
     members = _members(work) if mode == "scaling" else read_json(work / SYNC_FILE)["members"]
-    folders = {r["object_id"]: Path(r["folder"]) for r in ingested["objects"]}
-    out = out or Path("out") / ingested["category"]
+    folders = ingested.folders
+    out = out or Path("out") / ingested.category
     with _progress("sample", len(members) * resolved.per_shape) as step:
         records = run(work, {m: folders[m] for m in members}, out, resolved, mode, progress=step)
-    write_json(out / REPORT_FILE, {"settings": resolved, **read_json(out / REPORT_FILE)})
+    report = read_json(out / REPORT_FILE)
+    write_json(out / REPORT_FILE, {"settings": resolved, **report})
     _sample_table(f"{sum(r.passed for r in records)} samples accepted of {len(records)} attempts", records)
+    _skipped(report.get("skipped", {}))
     console.print(f"wrote {out / REPORT_FILE}")
+
+
+def _skipped(skipped: dict[str, str]) -> None:
+    """One line per reference that could not be sampled, with why."""
+    for ref_id, reason in skipped.items():
+        console.print(f"[yellow]skipped reference {ref_id}[/]: {reason}")
 
 
 def _with_correction(settings: Any, correct: bool | None) -> Any:
@@ -471,16 +488,16 @@ def correct(
     """Correct the rejected samples of a sample run (one made with --no-correct, say): each is drawn again from
     its seed and moved, in its own code space, until its parts stop passing through each other."""
     # deferred: it loads torch (seconds), which --help and the light commands do without
-    from artiaug.generate import correct_samples
+    from artiaug.stages.correct import correct_samples
 
     work = _work(work, category)
-    ingested = pipeline.read_ingest(work)
+    ingested = ingest_stage.read_ingest(work)
     report = read_json(out / REPORT_FILE) if (out / REPORT_FILE).is_file() else {}
     run = read_json(out / SETTINGS_FILE)["settings"] if (out / SETTINGS_FILE).is_file() else report.get(
         "settings", {})  # augment's resolved settings, or sample's
-    resolved = _with_correction(load_settings(ingested["category"], settings, seed=run.get("seed"),
+    resolved = _with_correction(load_settings(ingested.category, settings, seed=run.get("seed"),
                                               per_shape=run.get("per_shape")), True)
-    folders = {r["object_id"]: Path(r["folder"]) for r in ingested["objects"]}
+    folders = ingested.folders
     todo = sum(not r["passed"] for r in report.get("samples", []))
     with _progress("correct", todo) as step:
         records = correct_samples(work, folders, out, resolved, mode, progress=step)
@@ -507,8 +524,8 @@ def augment(
 ) -> None:
     """All stages: ingest, decompose, train, sync, sample (validated and corrected), contact sheets, report."""
     # deferred: it loads torch (seconds), which --help and the light commands do without
-    from artiaug.generate import SampleRecord
-    from artiaug.generate import augment as run
+    from artiaug.stages.augment import augment as run
+    from artiaug.stages.sample import SampleRecord
 
     resolved = _with_correction(load_settings(category, settings, shots=shots, per_shape=per_shape, seed=seed),
                                 correct)
@@ -533,6 +550,7 @@ def augment(
     _sample_table(f"{category}: {summary.passed} samples accepted of {summary.attempted} attempts "
                   f"({summary.first_try} first try, {summary.corrected} corrected, {summary.trimmed} trimmed)",
                   records)
+    _skipped(summary.skipped)
     console.print(f"shots {', '.join(summary.shots)}; samples in {out}, contact sheets in {out / 'contact_sheets'}; "
                   f"wrote {out / REPORT_FILE}")
 
@@ -555,7 +573,7 @@ def evaluate(
 ) -> None:
     """MMD, COV, 1-NNA and JSD of our samples and the baselines against the held-out objects."""
     # deferred: it loads torch (seconds), which --help and the light commands do without
-    from artiaug.evaluation import evaluate as run
+    from artiaug.stages.evaluate import evaluate as run
 
     resolved = load_settings(category, settings, shots=shots, per_shape=per_shape)
     try:

@@ -40,7 +40,7 @@ random per-link scaling (the baseline)."""
 class TrainSettings:
     """Fine-tuning: epochs, most (piece, counterpart) pairs, Adam learning rate, whether the encoder stays fixed.
 
-    ``artiaug train`` fine-tunes with the same defaults (:data:`artiaug.learning.FINE_TUNE` is built from them).
+    ``artiaug train`` fine-tunes with the same defaults (:data:`artiaug.stages.train.FINE_TUNE` is built from them).
     """
 
     epochs: int = 8

@@ -19,8 +19,8 @@ import numpy as np
 from harness import machine, parser
 
 from artiaug.io.dataset import find_objects, load_object
-from artiaug.pipeline import convert
 from artiaug.render import VIEWS, appearance_difference
+from artiaug.stages.convert import convert
 
 LIMIT = 3.0
 """Of 255: the largest mean absolute pixel difference the appearance test accepts."""

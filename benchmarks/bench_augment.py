@@ -6,7 +6,8 @@ the time of each stage and in all (goal: under 10 minutes), the per-sample time
 of sampling + composing + exporting (median, goal under 0.3 s), of validation
 and of correction (median and 95th percentile, goal under 0.5 s median), the
 attempts, first-try passes and passes after correction, why the others were
-rejected, and the peak memory of the process; then, where SAPIEN is
+rejected, the worst part distortion and joint gap of each accepted sample
+(:mod:`artiaug.fidelity`), and the peak memory of the process; then, where SAPIEN is
 installed, how many of all the samples written (rejected ones included) also
 load in SAPIEN (``validate --sapien``'s check, after the memory is taken).
 """
@@ -24,9 +25,18 @@ from pathlib import Path
 import numpy as np
 from harness import machine, parser, peak_rss_mb
 
-from artiaug.generate import augment
 from artiaug.settings import load_settings
+from artiaug.stages.augment import augment
 from artiaug.validate.sapien_check import load_sapien
+
+
+def _quantiles(values: list[float]) -> dict[str, float]:
+    """Median, 95th percentile and maximum of ``values`` (each sample's worst part distortion or joint
+    gap, a share of the part's or the object's diagonal: :mod:`artiaug.fidelity`)."""
+    if not values:
+        return {}
+    return {"median": round(float(np.median(values)), 5), "p95": round(float(np.percentile(values, 95)), 5),
+            "max": round(float(np.max(values)), 5)}
 
 
 def main() -> None:
@@ -65,6 +75,8 @@ def main() -> None:
         "first_try_share": round(summary.first_try / max(summary.attempted, 1), 3),
         "rejected_by": summary.reasons,
         "passed_with_textures": textured,
+        "fidelity_accepted": {key: _quantiles([max(s[key].values(), default=0.0) for s in samples if s["passed"]])
+                              for key in ("distortion", "gaps")},
         "per_sample_s": {"sample_compose_export_median": round(float(np.median(make)), 3),
                          "sample_compose_export_p95": round(float(np.percentile(make, 95)), 3),
                          "validate_median": round(float(np.median([s["seconds_validate"] for s in samples])), 3),

@@ -25,7 +25,7 @@ from pathlib import Path
 from harness import machine, parser
 
 from artiaug.demo import DEMO_CATEGORIES
-from artiaug.pipeline import ingest
+from artiaug.stages.ingest import ingest
 
 
 def shared_categories(data: Path, work: Path, least: int = 3) -> list[str]:

@@ -9,8 +9,10 @@ correction (of attempts), rejections by check, correction time per sample
 (median and 95th percentile, over all attempts and over the corrected ones),
 the Chamfer distance each correction moved its sample, APD, the width of each
 accepted sample's joint ranges over its reference's (``range_kept``: sampled
-limits differ from the reference's by design) and the share of its own drawn
-range that trimming and settling left it (``drawn_range_kept``). Categories
+limits differ from the reference's by design), the share of its own drawn
+range that trimming and settling left it (``drawn_range_kept``), and the
+worst part distortion and joint gap of each accepted sample
+(:mod:`artiaug.fidelity`). Categories
 without a settings file run on the defaults: nothing was tuned on them; the
 ``--demo`` categories (Eyeglasses) run on the built-in demo objects.
 """
@@ -20,15 +22,17 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import asdict, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from harness import machine, parser, peak_rss_mb
 
-from artiaug import pipeline
-from artiaug.generate import fit_shots, rejection_reasons, sample, split, sync
 from artiaug.settings import Settings, load_settings
+from artiaug.stages.ingest import demo_data, ingest, split
+from artiaug.stages.sample import rejection_reasons, sample
+from artiaug.stages.sync import sync
+from artiaug.stages.train import fit_shots
 
 MODES = {"ours": "synchronized", "scaling": "scaling"}
 
@@ -67,6 +71,8 @@ def _method(records: list) -> dict:
         "range_kept_below_095": sum(v < 0.95 for v in kept),
         "drawn_range_kept": _spread(drawn),
         "drawn_range_kept_below_095": sum(v < 0.95 for v in drawn),
+        "part_distortion_worst": _spread([max(r.distortion.values(), default=0.0) for r in accepted]),
+        "joint_gap_worst": _spread([max(r.gaps.values(), default=0.0) for r in accepted]),
     }
 
 
@@ -113,13 +119,13 @@ def main() -> None:
         data = args.data
         if category in demo:
             data = work / "demo-data"
-            pipeline.demo_data(data, category, force=True)
-        ingested = asdict(pipeline.ingest(data, category, work / "work"))
+            demo_data(data, category, force=True)
+        ingested = ingest(data, category, work / "work")
         shots, _ = split(ingested, settings.shots)
         fit_shots(work / "work", ingested, shots, settings, "cpu")
         sync(work / "work", shots, settings.sync, seed=settings.seed, device="cpu")
         prepared = time.perf_counter() - start
-        folders = {r["object_id"]: Path(r["folder"]) for r in ingested["objects"]}
+        folders = ingested.folders
         entry: dict = {"settings_file": settings.source, "data": "demo" if category in demo else "shared",
                        "shots": shots, "prepare_s": round(prepared, 1)}
         for method in args.methods.split(","):

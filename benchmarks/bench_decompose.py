@@ -39,7 +39,9 @@ from harness import machine, parser, peak_rss_mb
 from artiaug.decompose.convex import DecomposeConfig, fidelity, link_mesh
 from artiaug.io.dataset import find_objects, load_object
 from artiaug.io.pieces import read_correspondence, read_object_pieces
-from artiaug.pipeline import FINE_PIECES, convert, decompose, ingest, link_pieces
+from artiaug.stages.convert import FINE_PIECES, convert
+from artiaug.stages.decompose import decompose, link_pieces
+from artiaug.stages.ingest import ingest
 from artiaug.validate import ValidateConfig, validate_asset
 
 FINE = DecomposeConfig(threshold=0.02, max_pieces=48, preprocess_resolution=50, mcts_iterations=150, mcts_depth=3)

@@ -33,10 +33,11 @@ from artiaug.deform.mvc import mean_value_coordinates
 from artiaug.deform.network import BasisNetwork, NetworkConfig, load_checkpoint
 from artiaug.deform.train import TrainConfig, predict_bases, prepare_pairs, train
 from artiaug.io.pieces import read_correspondence, read_object_pieces
-from artiaug.learning import FINE_TUNE, PRETRAINED, category_pairs, fine_tune, subsample
 from artiaug.metrics import chamfer
-from artiaug.pipeline import decompose, ingest
 from artiaug.simready import convex_hull
+from artiaug.stages.decompose import decompose
+from artiaug.stages.ingest import ingest
+from artiaug.stages.train import FINE_TUNE, PRETRAINED, category_pairs, fine_tune, subsample
 
 SHOTS = {"Laptop": 5, "Bucket": 5, "Scissors": 4}
 VARIANTS = ("a_none", "b_link_cage", "c_scratch", "d_pretrained", "e_finetuned")

@@ -15,17 +15,19 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 from harness import machine, parser
 
-from artiaug import pipeline
 from artiaug.compose import compose
 from artiaug.correct import depth_gradients
-from artiaug.generate import _reference_state, fit_shots, seeded_rng, split, sync
 from artiaug.settings import load_settings
+from artiaug.stages import seeded_rng
+from artiaug.stages.ingest import ingest, split
+from artiaug.stages.sample import reference_state
+from artiaug.stages.sync import sync
+from artiaug.stages.train import fit_shots
 from artiaug.validate.memory import piece_model
 from artiaug.validate.run import excesses
 
@@ -53,15 +55,15 @@ def main() -> None:
     args = cli.parse_args()
     settings = load_settings(args.category)
     work = args.work / args.category / "work"
-    ingested = asdict(pipeline.ingest(args.data, args.category, work))
+    ingested = ingest(args.data, args.category, work)
     shots, _ = split(ingested, settings.shots)
     fit_shots(work, ingested, shots, settings, "cpu")
     sync(work, shots, settings.sync, seed=settings.seed, device="cpu")
-    folders = {r["object_id"]: Path(r["folder"]) for r in ingested["objects"]}
+    folders = ingested.folders
     agree, short = [], []
     shortfall = []
     for ref_id in shots:
-        state = _reference_state(work, ref_id, folders[ref_id], "synchronized", settings)
+        state = reference_state(work, ref_id, folders[ref_id], "synchronized", settings)
         corrector = state.correct(settings)
         lay, gen = state.lay, state.gen
         for index in range(args.draws):

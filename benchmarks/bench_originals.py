@@ -20,7 +20,7 @@ from pathlib import Path
 from harness import machine, parser, peak_rss_mb
 
 from artiaug.io.dataset import find_objects, read_meta
-from artiaug.pipeline import convert
+from artiaug.stages.convert import convert
 from artiaug.validate import ValidateConfig, validate_asset
 
 

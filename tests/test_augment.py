@@ -10,10 +10,10 @@ import pytest
 from typer.testing import CliRunner
 
 from artiaug.cli import app
-from artiaug.generate import sample
 from artiaug.io.dataset import load_object
 from artiaug.io.workfolder import REJECTED_DIR
 from artiaug.settings import load_settings
+from artiaug.stages.sample import sample
 from artiaug.validate import validate_asset
 
 runner = CliRunner()
@@ -156,6 +156,37 @@ def test_sampling_again_leaves_no_earlier_sample(augmented, tmp_path: Path):
     assert _sample_folders(target) == {r.name for r in fewer} | {"notes"}
 
 
+def test_a_reference_that_cannot_be_sampled_is_skipped_and_the_others_carry_on(augmented, tmp_path: Path,
+                                                                               monkeypatch):
+    import artiaug.stages.sample as stage
+    from artiaug.errors import ArtiaugError
+
+    root, out, work, _ = augmented
+    shots = sorted({r["reference"] for r in json.loads((out / "report.json").read_text())["samples"]})
+    ingested = json.loads((work / "ingest.json").read_text())
+    references = {r["object_id"]: Path(r["folder"]) for r in ingested["objects"] if r["object_id"] in shots}
+    settings = load_settings("Scissors", root / "tiny.toml")
+    real = stage.reference_state
+
+    def broken(work_folder, ref_id, *args):
+        if ref_id == shots[0]:
+            raise ArtiaugError("pieces cannot be read", path=work_folder / "pieces",
+                               fix="run 'artiaug decompose' again")
+        return real(work_folder, ref_id, *args)
+
+    monkeypatch.setattr(stage, "reference_state", broken)
+    target = tmp_path / "samples"
+    records = sample(work, references, target, settings)
+    assert {r.reference for r in records} == set(shots[1:])
+    assert sum(r.passed for r in records) == 2 * (len(shots) - 1)
+    report = json.loads((target / "report.json").read_text())
+    assert list(report["skipped"]) == [shots[0]] and "run 'artiaug decompose' again" in report["skipped"][shots[0]]
+    assert not [p for p in target.rglob(f"{shots[0]}-*") if p.is_dir()]
+    monkeypatch.setattr(stage, "reference_state", lambda *args: broken(work, shots[0]))
+    with pytest.raises(ArtiaugError, match="no reference could be sampled"):
+        sample(work, references, tmp_path / "none", settings)
+
+
 def test_correct_repairs_what_sampling_without_correction_rejected(augmented, tmp_path: Path):
     root, _, work, _ = augmented
     target = tmp_path / "uncorrected"
@@ -182,12 +213,12 @@ def test_a_piece_one_object_models_inside_another_part_runs_through_every_stage(
     """One object carries a piece buried inside its fixed blade (a screw modelled inside the blade): no
     outer surface sample lies on it, and the other objects have nothing of its kind. Decompose still
     gives it a counterpart in every other object, and every later stage runs."""
-    from artiaug import pipeline
     from artiaug.decompose.correspond import own_piece
     from artiaug.io.pieces import read_correspondence
     from artiaug.simready import convex_hull
+    from artiaug.stages import decompose
 
-    original = pipeline._object_pieces
+    original = decompose._object_pieces
     buried: dict[str, int] = {}
 
     def with_a_screw(asset, found, config):
@@ -206,7 +237,7 @@ def test_a_piece_one_object_models_inside_another_part_runs_through_every_stage(
             buried[asset.object_id] = len(item.pieces) - 1
         return item
 
-    monkeypatch.setattr(pipeline, "_object_pieces", with_a_screw)
+    monkeypatch.setattr(decompose, "_object_pieces", with_a_screw)
     _augment_tiny(tmp_path)
     assert buried, "the screw was never added"
     decomposed = json.loads((tmp_path / "work" / "decompose.json").read_text())

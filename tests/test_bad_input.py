@@ -7,7 +7,8 @@ import pytest
 from artiaug.asset import Asset, Joint, Link
 from artiaug.errors import ArtiaugError, DatasetError, MeshError, UrdfError
 from artiaug.ingest import build_groups
-from artiaug.pipeline import convert, ingest
+from artiaug.stages.convert import convert
+from artiaug.stages.ingest import ingest
 from tests.conftest import HINGE_URDF, write_hinge
 
 MESH = '<mesh filename="textured_objs/box.obj" scale="0.1 0.1 0.1"/>'

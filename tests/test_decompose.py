@@ -20,8 +20,7 @@ from artiaug.decompose.convex import (
 from artiaug.decompose.correspond import Box, best_mirror, majority, own_piece, part_label, transfer
 from artiaug.demo import make_demo_asset
 from artiaug.demo.texture import write_texture
-from artiaug.generate import member_limits
-from artiaug.ingest import parts
+from artiaug.ingest import Group, parts
 from artiaug.io.dataset import load_object
 from artiaug.io.pieces import (
     ObjectPieces,
@@ -32,8 +31,10 @@ from artiaug.io.pieces import (
     write_object_pieces,
 )
 from artiaug.io.workfolder import read_json
-from artiaug.pipeline import _pose, body_links, convert, link_pieces
 from artiaug.simready import Hull
+from artiaug.stages.convert import body_links, convert
+from artiaug.stages.decompose import _pose, link_pieces
+from artiaug.stages.sync import member_limits
 from artiaug.validate.run import geom_contacts, load_mujoco, movable_joints, validate_asset
 
 # A U in the xy plane (bar along x at the bottom, prongs up to y = 0.2, 4 cm deep in z),
@@ -327,7 +328,7 @@ def test_a_part_stored_at_another_angle_is_posed_back_and_its_limits_counted_fro
     untouched = _pose(ref_box.normalise(samples(asset, ["link_1"])), other, samples(other, ["link_1"]), "link_1",
                       {}, other_box, np.ones(3))
     assert untouched == 0.0  # the other leg is stored as the reference's is
-    group = {"matches": {"a": [p.top for p in tree], "b": [p.top for p in tree]}}
+    group = Group("", ["a", "b"], "a", [], {"a": [p.top for p in tree], "b": [p.top for p in tree]})
     names, limits = member_limits({"a": asset, "b": other}, group, "a", ["a", "b"], {},
                                   {"b": {"link_0": found}})
     k = names.index("joint_0")

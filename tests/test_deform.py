@@ -21,10 +21,10 @@ from artiaug.deform.mvc import mean_value_coordinates, mean_value_coordinates_to
 from artiaug.deform.network import BasisNetwork, NetworkConfig, load_checkpoint, save_checkpoint, select_device
 from artiaug.deform.train import TrainConfig, mean_fit, prepare_pairs, train
 from artiaug.errors import ArtiaugError
-from artiaug.learning import FINE_TUNE
 from artiaug.metrics import chamfer
 from artiaug.settings import load_settings
 from artiaug.simready import Hull, convex_hull
+from artiaug.stages.train import FINE_TUNE
 from artiaug.synchronize import SyncConfig
 
 

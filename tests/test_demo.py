@@ -5,7 +5,8 @@ import pytest
 
 from artiaug.demo import DEMO_CATEGORIES
 from artiaug.io.dataset import find_objects, load_object
-from artiaug.pipeline import demo_data, validate
+from artiaug.stages.convert import validate
+from artiaug.stages.ingest import demo_data
 
 
 @pytest.mark.parametrize("category", sorted(DEMO_CATEGORIES))

@@ -12,10 +12,10 @@ from artiaug.asset import Asset, Joint, Link
 from artiaug.demo import make_demo_asset
 from artiaug.demo.texture import write_texture
 from artiaug.errors import ArtiaugError
-from artiaug.generate import piece_thickness
 from artiaug.io.export import write_asset
 from artiaug.settings import load_settings
 from artiaug.simready import SimReadyConfig, convex_hull, make_sim_ready
+from artiaug.stages.sample import piece_thickness
 from artiaug.validate import AssetReport, ValidateConfig, validate_asset
 from artiaug.validate.memory import piece_model
 from artiaug.validate.run import _diagonal, dynamics, excesses

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from artiaug.errors import ArtiaugError
-from artiaug.generate import Reference
 from artiaug.settings import load_settings, pipelines_dir
+from artiaug.stages.sync import Reference
 from artiaug.synchronize import CodeModel
 from artiaug.validate import ValidateConfig
 from artiaug.validate.run import _contexts, _Joint

@@ -13,8 +13,10 @@ from artiaug.decompose.correspond import majority, own_piece
 from artiaug.io.dataset import find_objects, load_object
 from artiaug.io.pieces import read_correspondence, read_object_pieces
 from artiaug.io.urdf import read_urdf
-from artiaug.pipeline import DecomposeSummary, convert, decompose, ingest, validate
 from artiaug.render import appearance_difference
+from artiaug.stages.convert import convert, validate
+from artiaug.stages.decompose import DecomposeSummary, decompose
+from artiaug.stages.ingest import ingest
 from artiaug.validate import ValidateConfig
 from tests.conftest import assert_same_shape_and_joints
 
@@ -155,7 +157,7 @@ def test_piece_collision_passes_at_least_as_often_as_hulls(converted: dict[str, 
 def test_every_piece_of_the_61_objects_is_inside_its_cage(shared_dataset: Path):
     from artiaug.decompose.convex import DecomposeConfig
     from artiaug.deform.cage import fit_cage, winding_numbers
-    from artiaug.pipeline import link_pieces
+    from artiaug.stages.decompose import link_pieces
 
     folders, _ = find_objects(shared_dataset, None)
     found = link_pieces([load_object(f) for f in folders], DecomposeConfig())
@@ -171,8 +173,8 @@ def test_every_piece_of_the_61_objects_is_inside_its_cage(shared_dataset: Path):
 def test_shared_scissors_augment_makes_valid_textured_new_shapes(shared_dataset: Path, tmp_path: Path):
     from dataclasses import replace
 
-    from artiaug.generate import augment
     from artiaug.settings import TrainSettings, load_settings
+    from artiaug.stages.augment import augment
 
     settings = replace(load_settings("Scissors"), per_shape=5, train=TrainSettings(epochs=2, max_pairs=60))
     summary = augment(shared_dataset, "Scissors", tmp_path / "out", settings, work=tmp_path / "work", device="cpu")

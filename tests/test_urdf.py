@@ -5,7 +5,7 @@ import pytest
 
 from artiaug.io.dataset import load_object
 from artiaug.io.urdf import read_urdf
-from artiaug.pipeline import convert
+from artiaug.stages.convert import convert
 from artiaug.transforms import apply
 from tests.conftest import assert_same_shape_and_joints
 

@@ -14,7 +14,6 @@ from artiaug.demo import make_demo_asset
 from artiaug.demo.texture import write_texture
 from artiaug.errors import ValidationError
 from artiaug.io.export import write_asset
-from artiaug.pipeline import convert, validate
 from artiaug.simready import (
     MIN_VOLUME,
     SimReadyConfig,
@@ -23,6 +22,7 @@ from artiaug.simready import (
     swept_volume,
     with_back_sheet,
 )
+from artiaug.stages.convert import convert, validate
 from artiaug.validate import ValidateConfig, validate_asset
 from artiaug.validate.report import limit_mismatch
 from artiaug.validate.run import load_mujoco

@@ -1,7 +1,8 @@
 """Work-folder artefacts: their names, and JSON files written atomically (temporary file, then rename).
 
 Every artefact a stage writes, in the work folder (``work/<Category>``) or in an output folder,
-is named here once; so is the digest by which a stage tells that it is current.
+is named here once; so are the digest by which a stage tells that it is current and the one rule
+by which it resumes (:func:`current`).
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import hashlib
 import json
 import os
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -102,3 +104,19 @@ def read_json(path: Path) -> Any:
     except json.JSONDecodeError as exc:
         raise ArtiaugError(f"artefact is not valid JSON ({exc})", path=path,
                            fix="delete it and rerun the stage that writes it") from exc
+
+
+def current(record: Path, fingerprint: str, artefacts: Iterable[Path] = ()) -> dict | None:
+    """The one resume rule of every stage: the stage's record file (``record``, JSON) as last written
+    if it holds ``fingerprint`` (the :func:`digest` of the stage's inputs and settings) and every one
+    of its ``artefacts`` is there; None (the stage must run) otherwise, a broken record included."""
+    record = Path(record)
+    if not record.is_file():
+        return None
+    try:
+        previous = read_json(record)
+    except ArtiaugError:
+        return None
+    if not isinstance(previous, dict) or previous.get("fingerprint") != fingerprint:
+        return None
+    return previous if all(Path(a).exists() for a in artefacts) else None

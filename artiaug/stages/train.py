@@ -1,10 +1,11 @@
-"""The pretrain and train stages: training pairs from the corpus or a work folder in, checkpoints out.
+"""The train stage: pre-training the basis network and fine-tuning it on a category's shots.
 
 ``pretrain`` trains the basis network from scratch on the procedural transfer
 corpus (and, given a dataset, on corresponding pieces of its categories);
-``train`` fine-tunes the shipped (or given) weights on the pieces of one
-category's work folder. Each writes the checkpoint and a JSON record of the
-command, corpus, seed and losses beside it.
+``fine_tune`` fine-tunes the shipped (or given) weights on the pieces of one
+category's work folder, and ``train_shots`` does so for a training split
+unless its checkpoint is current. Each writes the checkpoint and a JSON record
+of the command, corpus, seed and losses beside it.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
@@ -23,14 +24,19 @@ from artiaug.deform.corpus import make_corpus
 from artiaug.deform.network import BasisNetwork, NetworkConfig, load_checkpoint, save_checkpoint, select_device
 from artiaug.deform.train import TrainConfig, mean_fit, prepare_pairs, train
 from artiaug.io.pieces import read_correspondence, read_object_pieces
-from artiaug.io.workfolder import DECOMPOSE_FILE, MODEL_FILE, TRAIN_FILE, read_json, write_json
-from artiaug.pipeline import decompose, ingest
-from artiaug.settings import TrainSettings
+from artiaug.io.workfolder import DECOMPOSE_FILE, MODEL_FILE, TRAIN_FILE, current, digest, read_json, write_json
+from artiaug.settings import Settings, TrainSettings
 from artiaug.simready import Hull
+from artiaug.stages import Stages, quiet, seeded_rng
+from artiaug.stages.decompose import decompose
+from artiaug.stages.ingest import IngestSummary, ingest
 
-PRETRAINED = Path(__file__).parent / "deform" / "weights" / "pretrained.pt"
+PRETRAINED = Path(__file__).parent.parent / "deform" / "weights" / "pretrained.pt"
 
-Progress = Callable[[int, float], None]
+
+EpochProgress = Callable[[int, float], None]
+
+
 Pairs = list[tuple[Hull, np.ndarray]]
 
 
@@ -72,7 +78,7 @@ def _record(kind: str, config: TrainConfig, network: BasisNetwork, history, extr
 def dataset_pairs(data: Path, categories: list[str], per_category: int, seed: int) -> tuple[Pairs, dict]:
     """Up to ``per_category`` piece pairs from each category of ``data`` (ingested and decomposed apart)."""
 
-    rng = np.random.default_rng(seed)
+    rng = seeded_rng(seed)
     pairs: Pairs = []
     counts = {}
     with tempfile.TemporaryDirectory(prefix="artiaug-pretrain-") as tmp:
@@ -89,7 +95,7 @@ def dataset_pairs(data: Path, categories: list[str], per_category: int, seed: in
 
 def pretrain(out: Path, *, pairs: int = 400, data: Path | None = None, categories: list[str] | None = None,
              per_category: int = 100, config: TrainConfig | None = None, device: str = "auto",
-             progress: Progress | None = None) -> dict:
+             progress: EpochProgress | None = None) -> dict:
     """Train a basis network from scratch on the transfer corpus; write ``out`` and ``out``.json."""
 
     config = config or TrainConfig()
@@ -116,7 +122,7 @@ def subsample(pairs: Pairs, limit: int, seed: int) -> Pairs:
     """At most ``limit`` of ``pairs``, drawn from ``seed`` (all of them when there are fewer)."""
     if len(pairs) <= limit:
         return pairs
-    return [pairs[i] for i in sorted(np.random.default_rng(seed).permutation(len(pairs))[:limit])]
+    return [pairs[i] for i in sorted(seeded_rng(seed).permutation(len(pairs))[:limit])]
 
 
 FINE_TUNE = TrainConfig(epochs=TrainSettings.epochs, lr=TrainSettings.lr, freeze_encoder=TrainSettings.freeze_encoder)
@@ -124,7 +130,7 @@ FINE_TUNE = TrainConfig(epochs=TrainSettings.epochs, lr=TrainSettings.lr, freeze
 
 def fine_tune(work: Path, *, weights: Path | None = None, members: list[str] | None = None,
               config: TrainConfig = FINE_TUNE, max_pairs: int = TrainSettings.max_pairs, device: str = "auto",
-              out: Path | None = None, progress: Progress | None = None, provenance: dict | None = None) -> dict:
+              out: Path | None = None, progress: EpochProgress | None = None, provenance: dict | None = None) -> dict:
     """Fine-tune ``weights`` (default: the shipped pre-trained ones) on a work folder's pairs.
 
     At most ``max_pairs`` (piece, counterpart) pairs are used, drawn from
@@ -145,3 +151,35 @@ def fine_tune(work: Path, *, weights: Path | None = None, members: list[str] | N
     save_checkpoint(out, network.cpu(), record)
     write_json(out.with_name(TRAIN_FILE), record)
     return record
+
+
+def train_shots(work: Path, shots: list[str], settings: Settings, device: str = "auto",
+                progress: Callable[[int, float], None] | None = None) -> dict | None:
+    """Fine-tune the shipped bases on the shots unless ``bases.pt`` already is that (the work folder's
+    ``train.json`` is :func:`~artiaug.io.workfolder.current` for the shots, the decomposition, the
+    ``[train]`` settings and the seed); the record, or ``None``."""
+
+    decomposed = read_json(work / DECOMPOSE_FILE).get("fingerprint")
+    fingerprint = digest(shots, decomposed, asdict(settings.train), settings.seed)
+    if current(work / TRAIN_FILE, fingerprint, [work / MODEL_FILE]) is not None:
+        return None
+    config = replace(FINE_TUNE, epochs=settings.train.epochs, lr=settings.train.lr, seed=settings.seed,
+                     freeze_encoder=settings.train.freeze_encoder)
+    return fine_tune(work, members=shots, config=config, max_pairs=settings.train.max_pairs, device=device,
+                     progress=progress, provenance={"fingerprint": fingerprint, "decompose": decomposed,
+                                                    "settings": asdict(settings.train)})
+
+
+def fit_shots(work: Path, ingested: IngestSummary, shots: list[str], settings: Settings, device: str = "auto",
+              stages: Stages = quiet, epochs: Callable[[int, float], None] | None = None) -> dict[str, float]:
+    """Decompose the shots and fine-tune the bases on them (each skipped when already current);
+    the seconds each took."""
+    times = {}
+    t = time.perf_counter()
+    links = sum(len(r.links) for r in ingested.objects if r.object_id in shots)
+    decompose(work, settings.decompose, progress=stages("decompose", links), members=shots)
+    times["decompose"] = time.perf_counter() - t
+    t = time.perf_counter()
+    train_shots(work, shots, settings, device, epochs)
+    times["train"] = time.perf_counter() - t
+    return times

@@ -1,22 +1,12 @@
-"""The work folder and the stages behind the CLI: ingest, decompose, convert, validate, demo data.
-
-Each stage reads the previous stage's artefacts from the work folder
-(``work/<Category>`` by default) and writes its own; the CLI only parses
-options and prints what these functions return.
-"""
+"""The decompose stage: convex pieces per link (cached), and correspondence between the objects of each group."""
 
 from __future__ import annotations
 
-import logging
 import os
-import tempfile
 import time
-import zlib
 from collections import Counter
-from collections.abc import Callable, Iterable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Literal, get_args
 
 import numpy as np
 
@@ -40,12 +30,8 @@ from artiaug.decompose.correspond import (
     refine_affine,
     transfer,
 )
-from artiaug.demo import DEMO_CATEGORIES, make_demo_asset
-from artiaug.demo.texture import write_texture
-from artiaug.errors import ArtiaugError, DatasetError
-from artiaug.ingest import Group, build_groups, parts
-from artiaug.io.dataset import Skip, find_objects, load_object
-from artiaug.io.export import write_asset
+from artiaug.ingest import Group, parts
+from artiaug.io.dataset import load_object
 from artiaug.io.pieces import (
     ObjectPieces,
     PairCorrespondence,
@@ -54,99 +40,11 @@ from artiaug.io.pieces import (
     write_correspondence,
     write_object_pieces,
 )
-from artiaug.io.workfolder import (
-    CORRESPONDENCE_DIR,
-    DECOMPOSE_FILE,
-    INGEST_FILE,
-    PIECES_DIR,
-    digest,
-    read_json,
-    write_json,
-)
-from artiaug.simready import Hull, SimReadyAsset, SimReadyConfig, make_sim_ready
+from artiaug.io.workfolder import CORRESPONDENCE_DIR, DECOMPOSE_FILE, PIECES_DIR, current, digest, write_json
+from artiaug.simready import Hull
+from artiaug.stages import Progress, seeded_rng
+from artiaug.stages.ingest import read_ingest
 from artiaug.transforms import apply, invert
-from artiaug.validate import AssetReport, Check, ValidateConfig, validate_asset
-from artiaug.validate.trim import trim_limits, trim_record
-
-log = logging.getLogger(__name__)
-
-Collision = Literal["pieces", "hull"]
-"""Collision geometry: convex pieces per link, or one hull per visual."""
-COLLISION_MODES: tuple[str, ...] = get_args(Collision)
-
-Progress = Callable[[str], None]
-
-
-def default_work(category: str) -> Path:
-    """``work/<Category>`` under the current folder."""
-    return Path("work") / category
-
-
-@dataclass
-class ObjectRecord:
-    """One ingested object: id, folder, links, joints (name, type, limits) and signature."""
-
-    object_id: str
-    folder: str
-    category: str
-    links: list[str]
-    joints: list[dict]
-    signature: str
-    vertices: int
-    faces: int
-
-
-@dataclass
-class IngestSummary:
-    """What ``ingest`` took, skipped and grouped; written as ``ingest.json``."""
-
-    category: str
-    data: str
-    objects: list[ObjectRecord] = field(default_factory=list)
-    skipped: list[Skip] = field(default_factory=list)
-    groups: list[Group] = field(default_factory=list)
-
-
-def _record(asset: Asset, signature: str) -> ObjectRecord:
-    meshes = [v.mesh for link in asset.links.values() for v in link.visuals]
-    return ObjectRecord(
-        object_id=asset.object_id, folder=str(asset.source.parent if asset.source else ""), category=asset.category,
-        links=list(asset.links), signature=signature,
-        joints=[{"name": j.name, "type": j.type, "parent": j.parent, "child": j.child,
-                 "lower": j.lower, "upper": j.upper} for j in asset.joints],
-        vertices=sum(len(m.vertices) for m in meshes), faces=sum(len(m.faces) for m in meshes))
-
-
-def ingest(data: Path, category: str, work: Path, progress: Progress | None = None) -> IngestSummary:
-    """Load every object of ``category`` under ``data``, group and match them, write ``ingest.json``.
-
-    An object that fails to load is skipped with its reason; no object at all is an error.
-    """
-    folders, skipped = find_objects(data, category)
-    assets: list[Asset] = []
-    for folder in folders:
-        if progress:
-            progress(folder.name)
-        try:
-            assets.append(load_object(folder))
-        except ArtiaugError as exc:
-            log.warning("skipped %s: %s", folder, exc)
-            skipped.append(Skip(folder, str(exc)))
-    if not assets:
-        raise DatasetError(f"no usable '{category}' objects found"
-                           + (f" ({len(skipped)} skipped: {skipped[0].reason})" if skipped else ""),
-                           path=data, element="meta.json model_cat",
-                           fix="check the category name and the dataset folder")
-    groups = build_groups(assets)
-    by_id = {m: g.signature for g in groups for m in g.members}
-    summary = IngestSummary(category=category, data=str(Path(data).resolve()),
-                            objects=[_record(a, by_id[a.object_id]) for a in assets], skipped=skipped,
-                            groups=groups)
-    if len(groups) > 1:
-        log.warning("%s objects of '%s' fall into %d kinematic groups; later stages use each group apart",
-                    len(assets), category, len(groups))
-    write_json(Path(work) / INGEST_FILE, summary)
-    return summary
 
 
 @dataclass
@@ -228,78 +126,6 @@ def pieces_in_link_frames(asset: Asset, pieces: dict[str, list[Hull]]) -> dict[s
             for name in asset.links}
 
 
-FINE_PIECES = DecomposeConfig(threshold=0.02, max_pieces=64)
-"""What ``convert`` decomposes again with, for the links that the default pieces make collide in a sweep."""
-
-
-def convert(object_dir: Path, out: Path, *, config: SimReadyConfig | None = None, force: bool = False,
-            collision: str = "pieces", decompose_config: DecomposeConfig | None = None,
-            refine: DecomposeConfig | None = FINE_PIECES, validate_config: ValidateConfig | None = None,
-            jobs: int | None = None, trim: bool = False) -> Path:
-    """Ingest one object folder and write it back, shape unchanged, as a sim-ready folder.
-
-    ``collision`` is ``pieces`` (convex pieces of each link, from the cache or
-    CoACD) or ``hull`` (one convex hull per visual mesh). With pieces and
-    ``refine``, the asset is swept first (``validate_config``); the links of
-    every body pair that penetrates beyond the tolerance are decomposed again
-    with ``refine``, since coarse pieces bridge gaps that the meshes keep open.
-    With ``trim``, joints whose sweep still penetrates have their limits trimmed
-    to where contact begins (:func:`~artiaug.validate.trim.trim_limits`); ``meta.json``
-    records what each gave up.
-    """
-    if collision not in COLLISION_MODES:
-        raise ArtiaugError(f"unknown collision mode '{collision}'", element="--collision",
-                           fix=f"use one of {', '.join(COLLISION_MODES)}")
-    asset = load_object(object_dir)
-    config = config or SimReadyConfig()
-    provenance: dict = {"stage": "convert", "source": str(Path(object_dir).resolve()), "collision": collision}
-    if collision == "hull":
-        sim = make_sim_ready(asset, config)
-    else:
-        decompose_config = decompose_config or DecomposeConfig()
-        pieces = {lp.link: lp.pieces for lp in link_pieces([asset], decompose_config, jobs)}
-        provenance["decompose"] = asdict(decompose_config)
-        sim = make_sim_ready(asset, config, collisions=pieces_in_link_frames(asset, pieces))
-        if refine is not None:
-            sim, provenance["refined"] = _refine(asset, sim, pieces, config, refine, validate_config, jobs)
-    if trim:
-        frames = asset.link_transforms()
-        hulls = [(Hull(apply(frames[name], h.vertices), h.faces), name) for name, found in sim.collisions.items()
-                 for h in found]
-        limits = trim_limits(asset, [h for h, _ in hulls], [n for _, n in hulls], validate_config or ValidateConfig())
-        trimmed = asset.with_limits(limits)
-        provenance["trimmed"] = trim_record(asset, trimmed)
-        sim = replace(sim, asset=trimmed)
-    return write_asset(sim, out, force=force, provenance=provenance)
-
-
-def body_links(asset: Asset, body: str) -> list[str]:
-    """The links that MuJoCo fuses into ``body``: the links of the part it tops (``world``: the root part)."""
-    for part in parts(asset):
-        if (part.top if part.joint is not None else "world") == body:
-            return part.links
-    return []
-
-
-def _refine(asset: Asset, sim: SimReadyAsset, pieces: dict[str, list[Hull]], config: SimReadyConfig,
-            fine: DecomposeConfig, validate_config: ValidateConfig | None,
-            jobs: int | None) -> tuple[SimReadyAsset, dict]:
-    """``sim`` (collision from ``pieces``) swept; if a body pair fails, the asset again with the
-    links of every failing pair decomposed with ``fine``. Returns the asset and a record."""
-    with tempfile.TemporaryDirectory(prefix="artiaug-refine-") as tmp:
-        report = validate_asset(write_asset(sim, Path(tmp) / "asset"), validate_config)
-    links = sorted({name for p in report.failures for body in (p.body_a, p.body_b)
-                    for name in body_links(asset, body) if pieces.get(name)})
-    if not links:
-        return sim, {}
-    log.info("%s: %s penetrate with the default pieces; decomposing %s finer", asset.object_id,
-             ", ".join(f"{p.body_a}|{p.body_b}" for p in report.failures), ", ".join(links))
-    finer = {lp.link: lp.pieces for lp in link_pieces([asset], fine, jobs, only=set(links))}
-    refined = make_sim_ready(asset, config, collisions=pieces_in_link_frames(asset, {**pieces, **finer}))
-    return refined, {"links": links, "decompose": asdict(fine),
-                     "failures": [f"{p.body_a}|{p.body_b} {p.fraction:.2%}" for p in report.failures]}
-
-
 @dataclass
 class TransferRecord:
     """One ordered pair of a group: the reference's pieces carried onto ``other``.
@@ -356,7 +182,7 @@ def _object_pieces(asset: Asset, found: list[LinkPieces], config: DecomposeConfi
         for hull in mine[name].pieces:
             pieces.append(hull)
             piece_link.append(i)
-        rng = np.random.default_rng([config.seed, zlib.crc32(f"{asset.object_id}/{name}".encode())])
+        rng = seeded_rng(config.seed, f"{asset.object_id}/{name}")
         draw = sample_outer_surface if config.outer_only else sample_surface
         points, face = draw(mesh.vertices, mesh.faces, config.samples, rng)
         names = np.array([part_label(n) or "" for n in mesh.visual_names], dtype=str)
@@ -494,15 +320,6 @@ def _transfers(group: Group, assets: dict[str, Asset], items: dict[str, ObjectPi
     return records
 
 
-def read_ingest(work: Path) -> dict:
-    """The ``ingest.json`` of a work folder; its absence names the command that writes it."""
-    path = Path(work) / INGEST_FILE
-    if not path.is_file():
-        raise ArtiaugError("no ingested objects here", path=path,
-                           fix="run 'artiaug ingest DATA --category C --work W' first")
-    return read_json(path)
-
-
 CORRESPONDENCE_VERSION = 2
 """Bumped when the correspondence changes meaning (2: the other object's parts posed against the reference's)."""
 
@@ -514,35 +331,19 @@ def _fingerprint(config: DecomposeConfig, found: list[LinkPieces], groups: list[
 
 
 def _up_to_date(work: Path, fingerprint: str, found: list[LinkPieces]) -> list[TransferRecord] | None:
-    """The transfers of the last run if its artefacts match ``fingerprint`` and are all there."""
-    path = work / DECOMPOSE_FILE
-    if not path.is_file():
-        return None
-    try:
-        previous = read_json(path)
-    except ArtiaugError:
-        return None
-    if previous.get("fingerprint") != fingerprint:
+    """The transfers of the last run if it is :func:`~artiaug.io.workfolder.current` for ``fingerprint``
+    with every piece and correspondence file it wrote."""
+    pieces = [work / PIECES_DIR / f"{o}.npz" for o in {lp.object_id for lp in found}]
+    previous = current(work / DECOMPOSE_FILE, fingerprint, pieces)
+    if previous is None:
         return None
     try:
         transfers = [TransferRecord(**{**t, "disagree": [tuple(d) for d in t["disagree"]]})
                      for t in previous["transfers"]]
     except (KeyError, TypeError):  # written by a version that recorded other fields
         return None
-    files = [work / PIECES_DIR / f"{o}.npz" for o in {lp.object_id for lp in found}]
-    files += [work / CORRESPONDENCE_DIR / t.reference / f"{t.other}.npz" for t in transfers]
+    files = [work / CORRESPONDENCE_DIR / t.reference / f"{t.other}.npz" for t in transfers]
     return transfers if all(f.is_file() for f in files) else None
-
-
-def _restrict(groups: list[dict], members: set[str]) -> list[dict]:
-    """The groups with only ``members`` left in them (groups left empty dropped)."""
-    out = []
-    for g in groups:
-        kept = [m for m in g["members"] if m in members]
-        if kept:
-            out.append({**g, "members": kept, "reference": g["reference"] if g["reference"] in kept else kept[0],
-                        "matches": {m: g["matches"][m] for m in kept}})
-    return out
 
 
 def decompose(work: Path, config: DecomposeConfig | None = None, jobs: int | None = None,
@@ -558,14 +359,12 @@ def decompose(work: Path, config: DecomposeConfig | None = None, jobs: int | Non
     work = Path(work)
     ingested = read_ingest(work)
     if members is not None:
-        chosen = set(members)
-        ingested = {**ingested, "objects": [r for r in ingested["objects"] if r["object_id"] in chosen],
-                    "groups": _restrict(ingested["groups"], chosen)}
-    assets = {rec["object_id"]: load_object(Path(rec["folder"])) for rec in ingested["objects"]}
+        ingested = ingested.only(set(members))
+    assets = {object_id: load_object(folder) for object_id, folder in ingested.folders.items()}
     start = time.perf_counter()
     found = link_pieces(list(assets.values()), config, jobs, progress)
     seconds_pieces = time.perf_counter() - start
-    fingerprint = _fingerprint(config, found, ingested["groups"])
+    fingerprint = _fingerprint(config, found, [asdict(g) for g in ingested.groups])
     start = time.perf_counter()
     transfers = _up_to_date(work, fingerprint, found)
     if transfers is None:
@@ -574,9 +373,9 @@ def decompose(work: Path, config: DecomposeConfig | None = None, jobs: int | Non
             items[object_id] = _object_pieces(asset, found, config)
             write_object_pieces(work, items[object_id])
         transfers = []
-        for g in ingested["groups"]:
-            transfers.extend(_transfers(Group(**g), assets, items, config, work))
-    summary = DecomposeSummary(ingested["category"], config, found, transfers, seconds_pieces,
+        for g in ingested.groups:
+            transfers.extend(_transfers(g, assets, items, config, work))
+    summary = DecomposeSummary(ingested.category, config, found, transfers, seconds_pieces,
                                time.perf_counter() - start)
     write_json(work / DECOMPOSE_FILE, {
         "category": summary.category, "config": config, "fingerprint": fingerprint,
@@ -586,49 +385,3 @@ def decompose(work: Path, config: DecomposeConfig | None = None, jobs: int | Non
                    "seconds": lp.seconds, "cached": lp.cached} for lp in found],
         "transfers": transfers})
     return summary
-
-
-def validate(folders: Iterable[Path], config: ValidateConfig | None = None,
-             progress: Progress | None = None, reference: Path | None = None) -> list[AssetReport]:
-    """Validate each folder (against ``reference``, see :func:`validate_asset`); a folder that cannot be
-    validated at all is a failed report."""
-    reports = []
-    for folder in folders:
-        if progress:
-            progress(Path(folder).name)
-        try:
-            reports.append(validate_asset(Path(folder), config, reference=reference))
-        except ArtiaugError as exc:
-            report = AssetReport(path=str(folder))
-            report.checks.append(Check("load_mujoco", False, str(exc)))
-            reports.append(report)
-    return reports
-
-
-def demo_data(out: Path, category: str, count: int = 6, seed: int = 0, *, force: bool = False,
-              progress: Progress | None = None) -> list[Path]:
-    """Write ``count`` procedural objects of ``category`` as PartNet-Mobility folders under ``out``.
-
-    Folders are named ``<category>_<k>``; every random choice comes from ``seed``.
-    """
-    names = {c.lower(): c for c in DEMO_CATEGORIES}
-    if category.lower() not in names:
-        raise DatasetError(f"no demo objects for category '{category}'", element="--category",
-                           fix=f"use one of {', '.join(DEMO_CATEGORIES)}")
-    category = names[category.lower()]
-    rng = np.random.default_rng(seed)
-    written = []
-    with tempfile.TemporaryDirectory(prefix="artiaug-demo-") as tmp:
-        for k in range(count):
-            object_id = f"{category.lower()}_{k:03d}"
-            if progress:
-                progress(object_id)
-            texture = write_texture(Path(tmp) / f"texture_{k}.png", rng)
-            asset = make_demo_asset(category, rng, texture)
-            asset.object_id = object_id
-            asset.name = f"{asset.name}_{k:03d}"
-            asset.meta = {"anno_id": object_id, "model_cat": category}
-            sim = make_sim_ready(asset, SimReadyConfig())
-            written.append(write_asset(sim, Path(out) / object_id, force=force,
-                                       provenance={"stage": "demo-data", "seed": seed, "index": k}))
-    return written

@@ -18,28 +18,37 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from artiaug import pipeline
 from artiaug.errors import ArtiaugError
-from artiaug.generate import fit_shots, quiet, sample, seeded_rng, split, sync
 from artiaug.io.dataset import load_object
 from artiaug.io.workfolder import EVALUATION_FILE, write_json
 from artiaug.metrics import Scores, object_cloud, score
 from artiaug.settings import Settings
+from artiaug.stages import Stages, quiet, seeded_rng
+from artiaug.stages.ingest import default_work, ingest, split
+from artiaug.stages.sample import sample
+from artiaug.stages.sync import sync
+from artiaug.stages.train import fit_shots
 
 METHODS = ("shots", "scaling", "independent", "uncorrected", "ours")
+
+
 MODE = {"scaling": "scaling", "independent": "independent", "uncorrected": "synchronized", "ours": "synchronized"}
+
+
 UNCORRECTED = "uncorrected"
 """Ours without the physics step: ``per_shape`` codes drawn per shot, neither corrected, trimmed nor
 settled, and every draw scored (validity is then the share that passed as drawn), so that what
 correction does to the distribution shows against ``ours``."""
+
+
 POINTS = 4096
 
-Stages = Callable[[str, int | None], Callable[[str], None]]
+
 
 
 @dataclass
@@ -132,14 +141,14 @@ def evaluate(data: Path, category: str, out: Path, settings: Settings, *, work: 
     stages = stages or quiet
     seeds = seeds or [0, 1, 2]
     start = time.perf_counter()
-    work = Path(work) if work else pipeline.default_work(category)
+    work = Path(work) if work else default_work(category)
     out = Path(out)
-    ingested = asdict(pipeline.ingest(Path(data), category, work, progress=stages("ingest", None)))
+    ingested = ingest(Path(data), category, work, progress=stages("ingest", None))
     shots, test_ids = split(ingested, settings.shots)
     if not test_ids:
         raise ArtiaugError(f"no held-out objects of '{category}' left after {len(shots)} shots", path=data,
                            element="--shots", fix="use fewer shots or more objects")
-    folders = {r["object_id"]: Path(r["folder"]) for r in ingested["objects"]}
+    folders = ingested.folders
     fit_shots(work, ingested, shots, settings, device, stages)
     test = _clouds([folders[t] for t in test_ids], 0, stages("test clouds", len(test_ids)))
     result = Evaluation(category, shots, test_ids, settings.per_shape, list(seeds))

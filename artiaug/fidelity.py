@@ -1,0 +1,74 @@
+"""How faithfully a sample keeps the form of each moving part of its reference: pure computation.
+
+A sample's visual meshes are its reference's with the vertices moved (same
+topology, same order), so each part can be compared vertex for vertex.
+
+- **Distortion**: what of a part's deformation no affine map explains. The
+  least-squares affine map from the reference part's vertices to the sample's
+  absorbs any stretch, shear, turn or shift (a wider bucket's wider handle);
+  the root mean square of what is left, over the sample part's bounding-box
+  diagonal, is 0 for a part deformed affinely and grows with bends, kinks and
+  waves (a wire handle gone wavy, a leg bent in two).
+- **Gap**: how far a moving part left its joint. For each revolute joint, the
+  distance from the joint's axis to the nearest vertex of the child part, in
+  the sample less that in the reference (0 if not farther), over the sample's
+  diagonal: a handle whose end left its ear on the rim has a gap.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from artiaug.asset import Asset
+from artiaug.ingest import parts
+
+
+def _part_vertices(asset: Asset, links: list[str]) -> np.ndarray:
+    """(N, 3) the visual vertices of ``links``, in link then visual order; object frame at rest, metres."""
+    chunks = [v.mesh.vertices for name in links for v in asset.links[name].visuals]
+    return np.concatenate(chunks) if chunks else np.zeros((0, 3))
+
+
+def part_distortion(reference: Asset, sample: Asset) -> dict[str, float]:
+    """Top link of each moving part -> its non-affine distortion (share of the part's diagonal, see
+    the module docstring); parts with fewer than 4 visual vertices are left out.
+
+    ``sample`` must have ``reference``'s links and visual meshes (vertices moved, topology kept).
+    """
+    out = {}
+    for part in parts(reference)[1:]:
+        before, after = _part_vertices(reference, part.links), _part_vertices(sample, part.links)
+        if len(before) < 4 or before.shape != after.shape:
+            continue
+        design = np.c_[before, np.ones(len(before))]
+        fit, *_ = np.linalg.lstsq(design, after, rcond=None)
+        residual = after - design @ fit
+        size = float(np.linalg.norm(np.ptp(after, axis=0)))
+        out[part.top] = float(np.sqrt((residual**2).sum(axis=1).mean()) / max(size, 1e-12))
+    return out
+
+
+def _axis_distance(asset: Asset, joint_name: str, vertices: np.ndarray) -> float:
+    """Metres: the least distance from (N, 3) ``vertices`` to the axis line of joint ``joint_name`` at rest."""
+    joint = asset.joint(joint_name)
+    frame = asset.link_transforms()[joint.child]
+    point, direction = frame[:3, 3], frame[:3, :3] @ joint.axis
+    direction = direction / max(float(np.linalg.norm(direction)), 1e-12)
+    rel = vertices - point
+    return float(np.linalg.norm(rel - np.outer(rel @ direction, direction), axis=1).min())
+
+
+def joint_gaps(reference: Asset, sample: Asset) -> dict[str, float]:
+    """Revolute joint -> how much farther its child part's nearest vertex lies from the joint axis in
+    ``sample`` than in ``reference``, as a share of the sample's diagonal (0: no farther)."""
+    out = {}
+    diagonal = max(sample.bbox_diagonal(), 1e-12)
+    for part in parts(reference)[1:]:
+        if part.joint_type != "revolute":
+            continue
+        before, after = _part_vertices(reference, part.links), _part_vertices(sample, part.links)
+        if not len(before) or before.shape != after.shape:
+            continue
+        gap = _axis_distance(sample, part.joint, after) - _axis_distance(reference, part.joint, before)
+        out[part.joint] = max(gap, 0.0) / diagonal
+    return out

@@ -1,0 +1,143 @@
+"""The augment stage: every stage in order, from a dataset (or demo objects) to accepted samples."""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from artiaug.errors import ArtiaugError
+from artiaug.io.dataset import load_object
+from artiaug.io.workfolder import (
+    REPORT_FILE,
+    SETTINGS_FILE,
+    SHEET_DIR,
+    current,
+    digest,
+    read_json,
+    write_json,
+)
+from artiaug.render import RenderError, contact_sheet, framing, render, write_png
+from artiaug.settings import Settings
+from artiaug.stages import Stages, quiet
+from artiaug.stages.ingest import default_work, demo_data, ingest, split
+from artiaug.stages.sample import SampleRecord, rejection_reasons, sample
+from artiaug.stages.sync import sync
+from artiaug.stages.train import fit_shots
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class AugmentSummary:
+    """What one ``augment`` run did; written (with every sample) as ``report.json``.
+
+    Attributes:
+        shots: the training objects (references); ``held_out`` the category's other objects.
+        attempted, passed, rejected: sample counts; ``first_try`` passed as drawn, ``corrected`` passed
+            after correction (trimming aside), ``trimmed`` passed with a joint range trimmed;
+            ``reasons`` counts rejections by failed check.
+        stage_seconds: wall time of each stage.
+        sheets: the contact sheets written.
+        skipped: references that could not be sampled, with why (the other references carry on).
+    """
+
+    category: str
+    data: str
+    out: str
+    shots: list[str]
+    held_out: list[str]
+    attempted: int = 0
+    passed: int = 0
+    rejected: int = 0
+    first_try: int = 0
+    corrected: int = 0
+    trimmed: int = 0
+    reasons: dict[str, int] = field(default_factory=dict)
+    stage_seconds: dict[str, float] = field(default_factory=dict)
+    sheets: list[str] = field(default_factory=list)
+    skipped: dict[str, str] = field(default_factory=dict)
+
+
+
+
+def write_sheets(out: Path, references: dict[str, Path], records: list[SampleRecord], count: int) -> list[Path]:
+    """One contact sheet per reference: the reference and its first ``count`` samples (rendered headless)."""
+    written = []
+    for ref_id, folder in references.items():
+        mine = [r for r in records if r.reference == ref_id][:count]
+        try:
+            reference = load_object(folder)
+            samples = [(load_object(Path(r.path)), r.passed) for r in mine]
+            frame = framing(reference, *(s for s, _ in samples))  # one framing per sheet, so size changes show
+            tiles = [(render(s, frame=frame), passed) for s, passed in samples]
+            sheet = contact_sheet(render(reference, frame=frame), tiles)
+        except (RenderError, ArtiaugError) as exc:
+            log.warning("no contact sheet for %s: %s", ref_id, exc)
+            continue
+        written.append(write_png(sheet, out / SHEET_DIR / f"{ref_id}.png"))
+    return written
+
+
+def augment(data: Path | None, category: str, out: Path, settings: Settings, *, work: Path | None = None,
+            device: str = "auto", force: bool = False, stages: Stages | None = None,
+            epochs: Callable[[int, float], None] | None = None) -> AugmentSummary:
+    """Every stage in order: (demo data,) ingest, decompose, train, sync, sample, contact sheets, report.
+
+    ``data`` None runs on procedural demo objects of ``category``. Each stage
+    reuses what the work folder already holds for the same inputs and settings,
+    and samples already written to ``out`` with the same settings are kept.
+    ``stages(name, total)`` starts a stage's progress and returns its per-item callback.
+    """
+    stages = stages or quiet
+    work = Path(work) if work else default_work(category)
+    out = Path(out)
+    times: dict[str, float] = {}
+    start = time.perf_counter()
+    if data is None:
+        data = work / "demo-data"
+        if not any(data.glob("*/mobility.urdf")):
+            count = max(6, settings.shots + 1)
+            demo_data(data, category, count, settings.seed, force=True, progress=stages("demo data", count))
+        times["demo data"] = time.perf_counter() - start
+    t = time.perf_counter()
+    ingested = ingest(Path(data), category, work, progress=stages("ingest", None))
+    times["ingest"] = time.perf_counter() - t
+    shots, held_out = split(ingested, settings.shots)
+    resolved = {"settings": settings.as_dict(), "data": str(Path(data).resolve()), "shots": shots,
+                "held_out": held_out,
+                "articulation": {r.object_id: [j for j in r.joints if j["type"] != "fixed"]
+                                 for r in ingested.objects if r.object_id in shots}}
+    fingerprint = digest(resolved)
+    if (out / SETTINGS_FILE).is_file() and current(out / SETTINGS_FILE, fingerprint) is None:
+        if not force:
+            raise ArtiaugError("this output folder holds samples made with other settings", path=out,
+                               fix="choose another --out, or pass --force to replace it")
+        shutil.rmtree(out)
+    write_json(out / SETTINGS_FILE, {"fingerprint": fingerprint, **resolved})
+    times.update(fit_shots(work, ingested, shots, settings, device, stages, epochs))
+    t = time.perf_counter()
+    sync(work, shots, settings.sync, seed=settings.seed, device=device, progress=stages("sync", len(shots)))
+    times["sync"] = time.perf_counter() - t
+    t = time.perf_counter()
+    folders = ingested.folders
+    references = {s: folders[s] for s in shots}
+    records = sample(work, references, out, settings, progress=stages("sample", len(shots) * settings.per_shape))
+    report = read_json(out / REPORT_FILE)
+    times["sample"] = time.perf_counter() - t
+    t = time.perf_counter()
+    sheets = write_sheets(out, {r: f for r, f in references.items() if r not in report["skipped"]}, records,
+                          settings.sheet)
+    times["contact sheets"] = time.perf_counter() - t
+    fixed = [r for r in records if r.passed and not r.first_try]
+    summary = AugmentSummary(category, str(data), str(out), shots, held_out, attempted=len(records),
+                             passed=sum(r.passed for r in records), rejected=sum(not r.passed for r in records),
+                             first_try=sum(r.first_try for r in records),
+                             corrected=sum(not r.trimmed for r in fixed), trimmed=sum(bool(r.trimmed) for r in fixed),
+                             reasons=rejection_reasons(records), stage_seconds=times, sheets=[str(p) for p in sheets],
+                             skipped=report["skipped"])
+    write_json(out / REPORT_FILE, {"summary": summary, **report})
+    return summary

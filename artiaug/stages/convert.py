@@ -1,0 +1,121 @@
+"""Originals made simulation-ready (``convert``) and validated (``validate``)."""
+
+from __future__ import annotations
+
+import logging
+import tempfile
+from collections.abc import Iterable
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Literal, get_args
+
+from artiaug.asset import Asset
+from artiaug.decompose.convex import DecomposeConfig
+from artiaug.errors import ArtiaugError
+from artiaug.ingest import parts
+from artiaug.io.dataset import load_object
+from artiaug.io.export import write_asset
+from artiaug.simready import Hull, SimReadyAsset, SimReadyConfig, make_sim_ready
+from artiaug.stages import Progress
+from artiaug.stages.decompose import link_pieces, pieces_in_link_frames
+from artiaug.transforms import apply
+from artiaug.validate import AssetReport, Check, ValidateConfig, validate_asset
+from artiaug.validate.trim import trim_limits, trim_record
+
+log = logging.getLogger(__name__)
+
+
+Collision = Literal["pieces", "hull"]
+"""Collision geometry: convex pieces per link, or one hull per visual."""
+
+
+COLLISION_MODES: tuple[str, ...] = get_args(Collision)
+
+
+FINE_PIECES = DecomposeConfig(threshold=0.02, max_pieces=64)
+"""What ``convert`` decomposes again with, for the links that the default pieces make collide in a sweep."""
+
+
+def convert(object_dir: Path, out: Path, *, config: SimReadyConfig | None = None, force: bool = False,
+            collision: str = "pieces", decompose_config: DecomposeConfig | None = None,
+            refine: DecomposeConfig | None = FINE_PIECES, validate_config: ValidateConfig | None = None,
+            jobs: int | None = None, trim: bool = False) -> Path:
+    """Ingest one object folder and write it back, shape unchanged, as a sim-ready folder.
+
+    ``collision`` is ``pieces`` (convex pieces of each link, from the cache or
+    CoACD) or ``hull`` (one convex hull per visual mesh). With pieces and
+    ``refine``, the asset is swept first (``validate_config``); the links of
+    every body pair that penetrates beyond the tolerance are decomposed again
+    with ``refine``, since coarse pieces bridge gaps that the meshes keep open.
+    With ``trim``, joints whose sweep still penetrates have their limits trimmed
+    to where contact begins (:func:`~artiaug.validate.trim.trim_limits`); ``meta.json``
+    records what each gave up.
+    """
+    if collision not in COLLISION_MODES:
+        raise ArtiaugError(f"unknown collision mode '{collision}'", element="--collision",
+                           fix=f"use one of {', '.join(COLLISION_MODES)}")
+    asset = load_object(object_dir)
+    config = config or SimReadyConfig()
+    provenance: dict = {"stage": "convert", "source": str(Path(object_dir).resolve()), "collision": collision}
+    if collision == "hull":
+        sim = make_sim_ready(asset, config)
+    else:
+        decompose_config = decompose_config or DecomposeConfig()
+        pieces = {lp.link: lp.pieces for lp in link_pieces([asset], decompose_config, jobs)}
+        provenance["decompose"] = asdict(decompose_config)
+        sim = make_sim_ready(asset, config, collisions=pieces_in_link_frames(asset, pieces))
+        if refine is not None:
+            sim, provenance["refined"] = _refine(asset, sim, pieces, config, refine, validate_config, jobs)
+    if trim:
+        frames = asset.link_transforms()
+        hulls = [(Hull(apply(frames[name], h.vertices), h.faces), name) for name, found in sim.collisions.items()
+                 for h in found]
+        limits = trim_limits(asset, [h for h, _ in hulls], [n for _, n in hulls], validate_config or ValidateConfig())
+        trimmed = asset.with_limits(limits)
+        provenance["trimmed"] = trim_record(asset, trimmed)
+        sim = replace(sim, asset=trimmed)
+    return write_asset(sim, out, force=force, provenance=provenance)
+
+
+def body_links(asset: Asset, body: str) -> list[str]:
+    """The links that MuJoCo fuses into ``body``: the links of the part it tops (``world``: the root part)."""
+    for part in parts(asset):
+        if (part.top if part.joint is not None else "world") == body:
+            return part.links
+    return []
+
+
+def _refine(asset: Asset, sim: SimReadyAsset, pieces: dict[str, list[Hull]], config: SimReadyConfig,
+            fine: DecomposeConfig, validate_config: ValidateConfig | None,
+            jobs: int | None) -> tuple[SimReadyAsset, dict]:
+    """``sim`` (collision from ``pieces``) swept; if a body pair fails, the asset again with the
+    links of every failing pair decomposed with ``fine``. Returns the asset and a record."""
+    with tempfile.TemporaryDirectory(prefix="artiaug-refine-") as tmp:
+        report = validate_asset(write_asset(sim, Path(tmp) / "asset"), validate_config)
+    links = sorted({name for p in report.failures for body in (p.body_a, p.body_b)
+                    for name in body_links(asset, body) if pieces.get(name)})
+    if not links:
+        return sim, {}
+    log.info("%s: %s penetrate with the default pieces; decomposing %s finer", asset.object_id,
+             ", ".join(f"{p.body_a}|{p.body_b}" for p in report.failures), ", ".join(links))
+    finer = {lp.link: lp.pieces for lp in link_pieces([asset], fine, jobs, only=set(links))}
+    refined = make_sim_ready(asset, config, collisions=pieces_in_link_frames(asset, {**pieces, **finer}))
+    return refined, {"links": links, "decompose": asdict(fine),
+                     "failures": [f"{p.body_a}|{p.body_b} {p.fraction:.2%}" for p in report.failures]}
+
+
+def validate(folders: Iterable[Path], config: ValidateConfig | None = None,
+             progress: Progress | None = None, reference: Path | None = None) -> list[AssetReport]:
+    """Validate each folder (against ``reference``, see :func:`validate_asset`); a folder that cannot be
+    validated at all is a failed report."""
+    reports = []
+    for folder in folders:
+        if progress:
+            progress(Path(folder).name)
+        try:
+            reports.append(validate_asset(Path(folder), config, reference=reference))
+        except ArtiaugError as exc:
+            report = AssetReport(path=str(folder))
+            report.checks.append(Check("load_mujoco", False, str(exc)))
+            reports.append(report)
+    return reports

@@ -1,0 +1,590 @@
+"""The sample stage: codes drawn, composed, exported, validated, trimmed and corrected, until each
+reference has its accepted samples.
+
+``sample`` writes one PartNet-Mobility folder per sample under the output
+folder, each validated; a sample that fails validation goes under
+``rejected/`` with its report.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import get_args
+
+import numpy as np
+
+from artiaug.asset import Asset
+from artiaug.compose import Layout, PieceField, compose, layout, piece_field, scaling_displacements
+from artiaug.correct import Corrector
+from artiaug.deform.fit import FlipCheck, triangle_quality
+from artiaug.errors import ArtiaugError
+from artiaug.fidelity import joint_gaps, part_distortion
+from artiaug.io.dataset import load_object
+from artiaug.io.export import write_asset
+from artiaug.io.pieces import read_object_pieces
+from artiaug.io.workfolder import (
+    REFERENCE_DIR,
+    REJECTED_DIR,
+    REPORT_FILE,
+    SYNC_FILE,
+    current,
+    digest,
+    read_json,
+    write_json,
+)
+from artiaug.metrics import mean_distance
+from artiaug.settings import Mode, Settings
+from artiaug.simready import Hull, SimReadyConfig, make_sim_ready
+from artiaug.stages import Progress, seeded_rng
+from artiaug.stages.decompose import pieces_in_link_frames
+from artiaug.stages.sync import Reference, read_reference
+from artiaug.synchronize import CodeModel, fit_code_model, synchronize
+from artiaug.validate import AssetReport, ValidateConfig, validate_asset
+from artiaug.validate.memory import piece_model
+from artiaug.validate.run import StartDepths, load_mujoco, start_depths
+from artiaug.validate.trim import settle, trim_limits, trim_record
+
+log = logging.getLogger(__name__)
+
+
+MODES: tuple[str, ...] = get_args(Mode)
+
+
+
+
+@dataclass
+class SampleRecord:
+    """One attempt at a sample: where it went, whether it passed validation, why not (``reason``, and
+    the ``failed`` checks), how it got there, and its times (seconds).
+
+    Attributes:
+        attempt: the attempt's index for its reference (its randomness comes from it alone).
+        first_try: the drawn sample passed as drawn, before any correction.
+        corrected: correction ran; ``correction`` its record (iterations, excess before and after as a
+            share of the diagonal, Chamfer distance between the sample before and after, as a share
+            of the diagonal, seconds).
+        trimmed: joint -> share of its drawn range given up, for joints trimmed to where contact begins.
+        range_kept: joint -> the width of its final range over the reference's (trimmed) range.
+        apd: the accepted (or last) version's average penetration depth over the sweep, as a share
+            of the diagonal (see :attr:`artiaug.validate.AssetReport.apd`).
+        redraws: codes drawn again because they inverted a piece; ``shrink`` the factor (1: none)
+            the last draw's deformation was scaled by when every redraw did.
+        distortion: top link of each moving part -> what of its deformation no affine map explains
+            (bends, kinks), a share of the part's diagonal (:func:`artiaug.fidelity.part_distortion`).
+        gaps: revolute joint -> how much farther its child lies from the joint's axis than in the
+            reference, a share of the diagonal (:func:`artiaug.fidelity.joint_gaps`).
+    """
+
+    name: str
+    reference: str
+    mode: str
+    attempt: int
+    passed: bool
+    first_try: bool
+    reason: str
+    failed: list[str]
+    first_failed: list[str]
+    redraws: int
+    shrink: float
+    corrected: bool
+    correction: dict
+    trimmed: dict[str, float]
+    range_kept: dict[str, float]
+    apd: float
+    seconds_compose: float
+    seconds_export: float
+    seconds_validate: float
+    seconds_correct: float
+    path: str
+    distortion: dict[str, float] = field(default_factory=dict)
+    gaps: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class Draw:
+    """One sample before composition: its parameters θ (P,) (see :meth:`Generator.displace`),
+    per-part (N_p, 3) displacements, metres, and revolute joint limits (name -> (lower, upper),
+    radians) replacing the reference's."""
+
+    params: np.ndarray
+    displacements: list[np.ndarray]
+    limits: dict[str, tuple[float, float]]
+
+
+@dataclass
+class Generator:
+    """Draws samples of one reference in one mode: ``synchronized`` (global codes through S_m),
+    ``independent`` (each piece its own code, fitted piece by piece) or ``scaling`` (random
+    per-link anisotropic scaling in [0.8, 1.25] per axis, the usual baseline)."""
+
+    reference: Reference | None
+    lay: Layout
+    field: PieceField | None
+    mode: str
+    piece_models: list[tuple[np.ndarray, CodeModel]] = field(default_factory=list)
+    checked: list[FlipCheck] = field(default_factory=list)
+
+    @classmethod
+    def build(cls, lay: Layout, reference: Reference | None, mode: str, settings: Settings) -> Generator:
+        if mode not in MODES:
+            raise ArtiaugError(f"unknown sampling mode '{mode}'", element="--mode",
+                               fix=f"use one of {', '.join(MODES)}")
+        checked = []
+        for pp in lay.parts:  # the well-shaped triangles of every visual and piece, to keep oriented
+            meshes = [(rows, lay.asset.links[link].visuals[k].mesh.faces) for (link, k), rows in pp.visual_rows.items()]
+            meshes += [(rows, lay.pieces[m].faces) for m, rows in pp.piece_rows.items()]
+            faces = [f[triangle_quality(pp.points[rows], f) > settings.min_quality] + rows.start for rows, f in meshes]
+            checked.append(FlipCheck.of(pp.points, np.concatenate([np.zeros((0, 3), np.int64), *faces])))
+        if mode == "scaling":
+            return cls(None, lay, None, mode, checked=checked)
+        assert reference is not None
+        field_ = piece_field(lay, reference.cages_metres(), reference.faces, settings.blend, settings.hinge)
+        gen = cls(reference, lay, field_, mode, checked=checked)
+        if mode == "independent":
+            metric = reference.metric_bases()
+            for m in range(len(reference.scales)):
+                single = synchronize(metric[m:m + 1], reference.y[:, m:m + 1], settings.sync)
+                gen.piece_models.append((single.maps[0], fit_code_model(single.codes, settings.sync, m)))
+        return gen
+
+    @property
+    def params(self) -> int:
+        """P, the length of a sample's parameter vector θ."""
+        if self.mode == "scaling":
+            return 3 * len(self.lay.asset.links)
+        assert self.reference is not None
+        if self.mode == "synchronized":
+            return self.reference.maps.shape[2]
+        return sum(s.shape[1] for s, _ in self.piece_models)
+
+    def displace(self, theta: np.ndarray) -> list[np.ndarray]:
+        """Per-part (N_p, 3) displacements, metres, of parameters θ (P,), linear in θ: the global code
+        (``synchronized``), the per-piece codes one after another (``independent``), or each link's
+        three scale factors less one, in link order (``scaling``)."""
+        theta = np.asarray(theta, np.float64)
+        if self.mode == "scaling":
+            factors = {name: 1.0 + theta[3 * i:3 * i + 3] for i, name in enumerate(self.lay.asset.links)}
+            return scaling_displacements(self.lay, factors)
+        ref = self.reference
+        assert ref is not None and self.field is not None
+        if self.mode == "synchronized":
+            coefficients = np.einsum("mkd,d->mk", ref.maps, theta)
+        else:
+            ends = np.cumsum([0] + [s.shape[1] for s, _ in self.piece_models])
+            coefficients = np.stack([s @ theta[a:b] for (s, _), a, b in zip(self.piece_models, ends[:-1], ends[1:],
+                                                                            strict=True)])
+        return self.field.displacements(ref.offsets(coefficients))
+
+    def draw(self, rng: np.random.Generator) -> Draw:
+        """One random sample: its parameters, per-part displacements (see :func:`artiaug.compose.compose`)
+        and limits."""
+        limits: dict[str, tuple[float, float]] = {}
+        if self.mode == "scaling":
+            theta = np.concatenate([np.exp(rng.uniform(np.log(0.8), np.log(1.25), 3)) - 1.0
+                                    for _ in self.lay.asset.links])
+        elif self.mode == "synchronized":
+            assert self.reference is not None
+            theta = self.reference.model.sample(1, rng)[0]
+            limits = self.reference.joint_limits(theta)
+        else:  # no global code, so no object-level quantity such as a joint limit to carry
+            theta = np.concatenate([model.sample(1, rng)[0] for _, model in self.piece_models])
+        return Draw(theta, self.displace(theta), limits)
+
+    def draw_valid(self, rng: np.random.Generator, redraws: int) -> tuple[Draw, int, float]:
+        """A draw that flips no well-shaped triangle: up to ``redraws`` new draws, then the last
+        one's deformation (and its change of limits) halved until it flips none; the
+        deformation is linear in the parameters, and zero parameters are the reference.
+
+        Returns the draw, the redraws made and the scale kept.
+        """
+        drawn = self.draw(rng)
+        tries = 0
+        while self.inverted(drawn.displacements) and tries < redraws:
+            tries += 1
+            drawn = self.draw(rng)
+        scale = 1.0
+        while self.inverted([d * scale for d in drawn.displacements]) and scale > 1e-3:
+            scale /= 2
+        if scale == 1.0:
+            return drawn, tries, scale
+        rest = {j.name: (j.lower, j.upper) for j in self.lay.asset.joints}
+        limits = {n: tuple(r + scale * (v - r) for v, r in zip(lim, rest[n], strict=True))
+                  for n, lim in drawn.limits.items()}
+        return Draw(drawn.params * scale, [d * scale for d in drawn.displacements], limits), tries, scale
+
+    def inverted(self, displacements: list[np.ndarray]) -> int:
+        """Well-shaped triangles (visual meshes and pieces) that the displacements flip or collapse.
+
+        Slivers are left out: their normals flip under the slightest smooth deformation
+        without any visible fold.
+        """
+        return sum(check.count(pp.points + disp)
+                   for pp, disp, check in zip(self.lay.parts, displacements, self.checked, strict=True))
+
+
+def reference_layout(work: Path, object_id: str, folder: Path, axis_span: float = 0.0) -> Layout:
+    """The reference object and its convex pieces, ready to deform (see :func:`layout` for ``axis_span``)."""
+    asset = load_object(folder)
+    items = read_object_pieces(work, object_id)
+    return layout(asset, items.pieces, [items.links[int(i)] for i in items.piece_link], axis_span)
+
+
+def _pieces_by_link(asset: Asset, pieces: list[Hull], piece_link: list[str]) -> dict[str, list[Hull]]:
+    """Object-frame ``pieces`` (each on the link named in ``piece_link``) grouped by link, in link frames."""
+
+    grouped: dict[str, list[Hull]] = {}
+    for hull, link in zip(pieces, piece_link, strict=True):
+        grouped.setdefault(link, []).append(hull)
+    return pieces_in_link_frames(asset, grouped)
+
+
+def _remove_sample(out: Path, name: str) -> None:
+    """Remove sample ``name`` from ``out``, whether it passed (``out/name``) or was rejected (``out/rejected/name``)."""
+    for place in (out / name, out / REJECTED_DIR / name):
+        if place.exists():
+            shutil.rmtree(place)
+
+
+@dataclass
+class Outcome:
+    """One exported and validated version of a sample: the report (``None`` if validation could
+    not run), whether it passed, why not, and its export and validation seconds."""
+
+    report: AssetReport | None
+    passed: bool
+    reason: str
+    failed: list[str]
+    seconds_export: float
+    seconds_validate: float
+
+
+def stage(asset: Asset, pieces: list[Hull], piece_link: list[str], folder: Path, settings: Settings,
+          provenance: dict, reference: StartDepths | None) -> Outcome:
+    """Export ``asset`` with its collision ``pieces`` to ``folder`` (replacing it) and validate it
+    against the ``reference``'s starting-pose contacts."""
+    start = time.perf_counter()
+    sim = make_sim_ready(asset, SimReadyConfig(), collisions=_pieces_by_link(asset, pieces, piece_link))
+    write_asset(sim, folder, force=True, provenance=provenance)
+    exported = time.perf_counter()
+    try:
+        report = validate_asset(folder, settings.validate, reference=reference)
+        passed, reason = report.passed, report.summary()
+        failed = [c.name for c in report.checks if not c.passed]
+    except ArtiaugError as exc:
+        report, passed, reason, failed = None, False, str(exc), ["validate"]
+    return Outcome(report, passed, reason, failed, exported - start, time.perf_counter() - exported)
+
+
+def place(out: Path, name: str, staged: Path, outcome: Outcome) -> Path:
+    """Move a staged sample to ``out/name`` or, failed, to ``out/rejected/name`` with its report."""
+    final = out / name if outcome.passed else out / REJECTED_DIR / name
+    _remove_sample(out, name)  # a sample redone replaces its earlier outcome, passed or rejected
+    final.parent.mkdir(parents=True, exist_ok=True)
+    os.replace(staged, final)
+    if not outcome.passed:
+        write_json(final / "validate.json", outcome.report if outcome.report is not None else {"error": outcome.reason})
+    return final
+
+
+CORRECTABLE = frozenset({"sweep", "rest", "dynamics"})
+"""Checks whose failure correction and trimming address (parts passing through each other)."""
+
+
+def prepare_reference(work: Path, lay: Layout, thickness: float, config: ValidateConfig
+                      ) -> tuple[Layout, StartDepths, StartDepths]:
+    """The reference as samples are made from it: its joint limits trimmed to where its own contact
+    begins (where the data itself collides), exported with its work-folder pieces as samples are
+    (``work/references/<id>``, with what was trimmed in its ``meta.json``).
+
+    Returns the layout with the trimmed limits and the starting-pose contacts that every sample
+    is held to: of the exported folder (for validation) and of the in-memory
+    model (for correction and trimming).
+    """
+    zero = [np.zeros_like(pp.points) for pp in lay.parts]
+    untrimmed, pieces = compose(lay, zero, thickness)
+    memory = start_depths(piece_model(untrimmed, pieces, lay.piece_link).model, config)
+    limits = trim_limits(untrimmed, pieces, lay.piece_link, config, memory)
+    asset = untrimmed.with_limits(limits)
+    if limits:
+        lay = replace(lay, asset=lay.asset.with_limits(limits))
+        memory = start_depths(piece_model(asset, pieces, lay.piece_link).model, config)
+    folder = Path(work) / REFERENCE_DIR / lay.asset.object_id
+    sim = make_sim_ready(asset, SimReadyConfig(), collisions=_pieces_by_link(asset, pieces, lay.piece_link))
+    write_asset(sim, folder, force=True, provenance={"stage": "reference", "object_id": lay.asset.object_id,
+                                                       "trimmed": trim_record(untrimmed, asset)})
+    return lay, start_depths(load_mujoco(folder / "mobility.urdf"), config), memory
+
+
+def range_kept(reference: Asset, limits: dict[str, tuple[float, float]]) -> dict[str, float]:
+    """Joint -> the width of ``limits`` over the width of the same joint's range in ``reference``."""
+    out = {}
+    for name, (lo, hi) in limits.items():
+        j = reference.joint(name)
+        out[name] = float((hi - lo) / (j.upper - j.lower)) if j.upper > j.lower else 1.0
+    return out
+
+
+def _chamfer(a: Asset, b: Asset, count: int = 2048) -> float:
+    """Symmetric mean nearest-vertex distance between two versions of one object (same topology),
+    as a share of ``a``'s diagonal, on ``count`` vertices drawn alike from both."""
+    va, vb = a.all_vertices(), b.all_vertices()
+    rows = seeded_rng(0).choice(len(va), min(count, len(va)), replace=False)
+    return mean_distance(va[rows], vb[rows]) / max(a.bbox_diagonal(), 1e-12)
+
+
+@dataclass
+class ReferenceState:
+    """What sampling one reference needs: its layout (limits trimmed), generator, piece thickness
+    (metres), starting-pose contacts (of its exported folder and of its in-memory model) and
+    correction, built on first use."""
+
+    lay: Layout
+    gen: Generator
+    thickness: float
+    starts: StartDepths
+    memory: StartDepths
+    corrector: Corrector | None = None
+
+    def correct(self, settings: Settings) -> Corrector:
+        if self.corrector is None:
+            self.corrector = Corrector.build(self.lay, self.gen.displace, self.gen.params, settings.validate,
+                                             self.thickness, settings.correct, self.memory,
+                                             lambda theta: not self.gen.inverted(self.gen.displace(theta)),
+                                             settings.unturn)
+        return self.corrector
+
+
+def attempt(ref: ReferenceState, index: int, name: str, out: Path, settings: Settings) -> SampleRecord:
+    """Draw sample ``index`` of a reference, export and validate it; where parts pass through each
+    other, (1) trim joint ranges that reach past the reference's own to where contact begins,
+    (2) correct the parameters (those of a passing sample too, where its deepest new contact is beyond
+    the correction's margin: the corrected version replaces it only if it passes as well), (3) trim any
+    range to where contact begins if each keeps at least ``settings.min_kept`` of the reference's,
+    (4) correct once more, to a deeper margin, a sample whose only failure left is a part that jams in
+    the driven dynamics, (5) settle a part that rests at its stop deeper in contact than the
+    reference's to where that contact ends; place it in ``out`` or ``out/rejected``."""
+    lay, gen, mode = ref.lay, ref.gen, ref.gen.mode
+    start = time.perf_counter()
+    rng = seeded_rng(settings.seed, mode, lay.asset.object_id, index)
+    drawn, redraws, shrink = gen.draw_valid(rng, settings.max_redraws)
+    label = f"{lay.asset.name}_{index:03d}"
+    asset, pieces = compose(lay, drawn.displacements, ref.thickness, name=label, limits=drawn.limits,
+                            unturn=settings.unturn)
+    asset.meta = {**lay.asset.meta, "anno_id": name}
+    composed = time.perf_counter() - start
+    provenance = {"stage": "sample", "mode": mode, "reference": lay.asset.object_id, "index": index,
+                  "seed": settings.seed, "redraws": redraws, "shrink": shrink}
+    staged = out / ".staging" / name
+    outcome = stage(asset, pieces, lay.piece_link, staged, settings, provenance, ref.starts)
+    first = outcome
+    seconds = [outcome.seconds_export, outcome.seconds_validate, 0.0]
+    correction: dict = {}
+    trimmed: dict[str, dict] = {}
+
+    def failing() -> bool:
+        return not outcome.passed and set(outcome.failed) <= CORRECTABLE
+
+    def retrim(keep: dict[str, tuple[float, float]] | None) -> dict[str, tuple[float, float]]:
+        t = time.perf_counter()
+        limits = trim_limits(asset, pieces, lay.piece_link, settings.validate, ref.memory, keep)
+        seconds[2] += time.perf_counter() - t
+        return limits
+
+    def again(folder: Path = staged) -> Outcome:
+        extra = {"correction": correction, "trimmed": trimmed}
+        result = stage(asset, pieces, lay.piece_link, folder, settings, {**provenance, **extra}, ref.starts)
+        seconds[0] += result.seconds_export
+        seconds[1] += result.seconds_validate
+        return result
+
+    own = {j.name: (j.lower, j.upper) for j in lay.asset.joints if j.limited}
+    if failing() and settings.trim:
+        beyond = retrim(own)
+        if beyond:
+            before, asset = asset, asset.with_limits(beyond)
+            _add_trims(trimmed, trim_record(before, asset))
+            outcome = again()
+    polish = settings.correct.enabled and outcome.passed and _worst_new(outcome) > settings.correct.margin * (
+        settings.validate.tolerance)
+    params, drawn_asset = drawn.params, asset
+
+    def correct_to(margin: float) -> None:
+        """Correct the parameters to ``margin`` (a share of the tolerance) and validate again."""
+        nonlocal asset, pieces, outcome, params, correction, composed
+        t = time.perf_counter()
+        limits = {j.name: (j.lower, j.upper) for j in asset.joints if j.limited}
+        fixed = ref.correct(settings).correct(params, limits, margin)
+        displacements = gen.displace(fixed.params)
+        seconds[2] += time.perf_counter() - t
+        correction = {"iterations": fixed.iterations + correction.get("iterations", 0),
+                      "scale": fixed.scale * correction.get("scale", 1.0),
+                      "excess_before": correction.get("excess_before", fixed.excess[0]),
+                      "excess_after": fixed.excess[1], "chamfer": correction.get("chamfer", 0.0),
+                      "seconds": fixed.seconds + correction.get("seconds", 0.0), "polish": polish,
+                      "taken": correction.get("taken", False), "margins": [*correction.get("margins", []), margin]}
+        if np.array_equal(fixed.params, params) or gen.inverted(displacements):
+            return
+        t = time.perf_counter()
+        corrected, corrected_pieces = compose(lay, displacements, ref.thickness, name=label, limits=fixed.limits,
+                                              unturn=settings.unturn)
+        corrected.meta = asset.meta
+        composed += time.perf_counter() - t
+        kept = asset, pieces
+        asset, pieces = corrected, corrected_pieces
+        if polish:  # a passing sample is never traded for a failing one: the corrected one is staged aside
+            aside = staged.with_name(f"{name}.polished")
+            trial = again(aside)
+            if not trial.passed:
+                shutil.rmtree(aside, ignore_errors=True)
+                asset, pieces = kept
+                return
+            shutil.rmtree(staged)
+            os.replace(aside, staged)
+            outcome = trial
+        else:
+            outcome = again()
+        params = fixed.params
+        correction.update(chamfer=_chamfer(drawn_asset, asset), taken=True)
+
+    if settings.correct.enabled and (failing() or polish):
+        correct_to(settings.correct.margin)
+    if failing() and settings.trim:
+        cut = retrim(None)
+        if cut and min(range_kept(lay.asset, {**own, **cut}).values()) >= settings.min_kept:
+            before, asset = asset, asset.with_limits(cut)
+            _add_trims(trimmed, trim_record(before, asset))
+            outcome = again()
+    if settings.correct.enabled and failing() and outcome.failed == ["dynamics"]:
+        correct_to(settings.correct.margin * settings.correct.jam)  # a part jams on a contact the sweep allows
+    if failing() and settings.trim and "rest" in outcome.failed:
+        t = time.perf_counter()
+        settled_asset, settled_pieces, settled = settle(asset, pieces, lay.piece_link, settings.validate, ref.memory)
+        seconds[2] += time.perf_counter() - t
+        if settled:
+            before, asset, pieces = asset, settled_asset, settled_pieces
+            _add_trims(trimmed, {n: {**r, "rest_moved": settled[n]} for n, r in trim_record(before, asset).items()})
+            outcome = again()
+    final = place(out, name, staged, outcome)
+    apd = outcome.report.apd if outcome.report is not None else float("nan")
+    limits = {j.name: (j.lower, j.upper) for j in asset.joints if j.limited and j.name in own}
+    return SampleRecord(name, lay.asset.object_id, mode, index, outcome.passed, first.passed,
+                        "" if outcome.passed else outcome.reason, outcome.failed, first.failed, redraws, shrink,
+                        bool(correction), correction, {n: r["given_up"] for n, r in trimmed.items()},
+                        range_kept(lay.asset, limits), apd, composed,
+                        seconds[0], seconds[1], seconds[2], str(final),
+                        part_distortion(lay.asset, asset), joint_gaps(lay.asset, asset))
+
+
+def _worst_new(outcome: Outcome) -> float:
+    """The deepest new penetration of a validated sample over its sweeps, as a share of its diagonal."""
+    report = outcome.report
+    return report.worst.fraction if report is not None and report.worst is not None else 0.0
+
+
+def _add_trims(trimmed: dict[str, dict], new: dict[str, dict]) -> None:
+    """Fold the :func:`trim_record` ``new`` into ``trimmed``: a joint trimmed twice keeps its first limits,
+    and gives up its share of them."""
+    for name, record in new.items():
+        if name in trimmed:
+            lo, hi = trimmed[name]["limits"]
+            width = record["trimmed"][1] - record["trimmed"][0]
+            record = {**record, "limits": [lo, hi], "given_up": float(1 - width / (hi - lo)) if hi > lo else 0.0}
+        trimmed[name] = record
+
+
+def reference_state(work: Path, ref_id: str, folder: Path, mode: str, settings: Settings) -> ReferenceState:
+    """Everything sampling reference ``ref_id`` (object folder ``folder``) in ``mode`` needs, its limits trimmed."""
+    lay = reference_layout(work, ref_id, folder, settings.axis_span)
+    reference = read_reference(work, ref_id) if mode != "scaling" else None
+    thickness = piece_thickness(settings, lay.asset)
+    lay, starts, memory = prepare_reference(work, lay, thickness, settings.validate)
+    return ReferenceState(lay, Generator.build(lay, reference, mode, settings), thickness, starts, memory)
+
+
+def piece_thickness(settings: Settings, reference: Asset) -> float:
+    """Metres: the least thickness of a sample's collision pieces, the decomposition's own (a share of the
+    reference's bounding-box diagonal), so a sample's pieces are as thick as its reference's."""
+    return settings.decompose.min_thickness * reference.bbox_diagonal()
+
+
+def sample_name(ref_id: str, mode: str, index: int) -> str:
+    """The folder name of attempt ``index`` of reference ``ref_id`` in ``mode``."""
+    return f"{ref_id}-{mode[:4]}-{index:03d}" if mode != "synchronized" else f"{ref_id}-{index:03d}"
+
+
+def sample(work: Path, references: dict[str, Path], out: Path, settings: Settings, mode: str = "synchronized",
+           progress: Progress | None = None) -> list[SampleRecord]:
+    """``settings.per_shape`` accepted samples of every reference (object id -> folder), each exported
+    and validated (corrected and trimmed where it fails), drawing new codes for rejected ones up to
+    ``settings.attempts`` x ``per_shape`` attempts per reference.
+
+    Attempts already under ``out`` (or ``out/rejected``) from an earlier run with the
+    same settings, mode and synchronization are kept and reported again, not redone;
+    those of an earlier run with other settings are removed, so the folder never mixes runs.
+
+    A reference that cannot be sampled (its work-folder artefacts cannot be prepared for sampling)
+    is skipped with one logged line naming it, why and what to do, and listed in ``report.json``
+    under ``skipped``; the others carry on. Every reference skipped is an error.
+    """
+    out = Path(out)
+    fingerprint = digest(settings.as_dict(), mode, sorted(references), read_json(work / SYNC_FILE).get("fingerprint")
+                          if mode != "scaling" else None)
+    previous = {}
+    report = current(out / REPORT_FILE, fingerprint)
+    if report is not None:
+        previous = {r["name"]: SampleRecord(**r) for r in report.get("samples", [])}
+    elif (out / REPORT_FILE).is_file():
+        for name in (str(r.get("name", "")) for r in read_json(out / REPORT_FILE).get("samples", [])):
+            if name and Path(name).name == name:  # a sample folder's own name, nothing above it
+                _remove_sample(out, name)
+    records: list[SampleRecord] = []
+    skipped: dict[str, str] = {}
+    cap = settings.attempts * settings.per_shape
+    for ref_id, folder in references.items():
+        state: ReferenceState | None = None
+        mine: list[SampleRecord] = []
+        accepted = index = 0
+        try:
+            while accepted < settings.per_shape and index < cap:
+                name = sample_name(ref_id, mode, index)
+                if progress:
+                    progress(name)
+                old = previous.get(name)
+                if old is not None and Path(old.path).is_dir():
+                    record = old
+                else:
+                    state = state or reference_state(work, ref_id, folder, mode, settings)
+                    record = attempt(state, index, name, out, settings)
+                mine.append(record)
+                accepted += record.passed
+                index += 1
+        except ArtiaugError as exc:
+            log.warning("skipped reference %s: %s", ref_id, exc)
+            skipped[ref_id] = str(exc)
+            for record in mine:
+                _remove_sample(out, record.name)
+            mine = []
+        records.extend(mine)
+        if mine and accepted < settings.per_shape:
+            log.warning("%s: %d of %d samples accepted after %d attempts", ref_id, accepted, settings.per_shape, cap)
+        # so an interrupted run resumes from here
+        write_json(out / REPORT_FILE, {"fingerprint": fingerprint, "samples": records, "skipped": skipped})
+    shutil.rmtree(out / ".staging", ignore_errors=True)
+    if references and len(skipped) == len(references):
+        raise ArtiaugError(f"no reference could be sampled ({len(skipped)} skipped: {next(iter(skipped.values()))})",
+                           path=out / REPORT_FILE, element="skipped", fix="see each reference's reason in the report")
+    return records
+
+
+def rejection_reasons(records: list[SampleRecord]) -> dict[str, int]:
+    """Rejections counted by the checks that failed (``sweep``, ``load_mujoco``, ...)."""
+    counts: dict[str, int] = {}
+    for r in records:
+        for name in r.failed:
+            counts[name] = counts.get(name, 0) + 1
+    return counts

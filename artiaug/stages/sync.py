@@ -1,0 +1,268 @@
+"""The sync stage: per reference, the synchronized codes of the training shots and their mixture.
+
+Work-folder artefacts::
+
+    sync/<reference>.npz   bases, cages and frames of the reference's pieces, the per-piece
+                           coefficients y (n, M, K) towards every shot, the maps S (M, K, D),
+                           the codes Z (n, D) and the Gaussian mixture over them
+    sync.json              members, settings, energies and residuals per reference
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from artiaug.asset import Asset
+from artiaug.decompose.correspond import too_few
+from artiaug.deform.fit import fit_coefficients, prepare_piece
+from artiaug.deform.network import load_checkpoint, select_device
+from artiaug.deform.train import predict_bases
+from artiaug.errors import ArtiaugError
+from artiaug.ingest import Group, parts
+from artiaug.io.dataset import load_object
+from artiaug.io.pieces import load_npz, read_correspondence, read_object_pieces, save_npz
+from artiaug.io.workfolder import (
+    DECOMPOSE_FILE,
+    MODEL_FILE,
+    SYNC_DIR,
+    SYNC_FILE,
+    current,
+    digest,
+    file_digest,
+    read_json,
+    write_json,
+)
+from artiaug.stages import Progress, seeded_rng
+from artiaug.stages.ingest import read_ingest
+from artiaug.synchronize import CodeModel, SyncConfig, fit_code_model, synchronize
+
+
+@dataclass
+class Reference:
+    """The synchronized model of one reference object.
+
+    Attributes:
+        object_id: the reference.
+        members: the training objects, in the order of ``y`` and ``codes``.
+        bases: (M, K, 42, 3) bases of every piece, in each piece's normalised frame.
+        cages: (M, 42, 3) cage vertices, normalised; ``faces`` (80, 3) the cage faces.
+        centres: (M, 3) and ``scales`` (M,): each piece's frame (metres).
+        y: (n, M, K) coefficients deforming each piece onto its counterpart in each member
+            (zero for the reference itself).
+        maps: (M, K, D) S_m; ``codes`` (n, D) the whitened global codes.
+        model: the Gaussian mixture over ``codes``.
+        joints: the reference's revolute joints; ``limits`` (n, J, 2) the matching joint's
+            limits in each member, in the reference's sense of rotation (radians), and
+            ``limit_map`` (D, J, 2) the least-squares map from a code to limits
+            (exact on the members' codes when D = n).
+    """
+
+    object_id: str
+    members: list[str]
+    bases: np.ndarray
+    cages: np.ndarray
+    faces: np.ndarray
+    centres: np.ndarray
+    scales: np.ndarray
+    y: np.ndarray
+    maps: np.ndarray
+    codes: np.ndarray
+    model: CodeModel
+    joints: list[str] = field(default_factory=list)
+    limits: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2)))
+    limit_map: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2)))
+
+    def joint_limits(self, code: np.ndarray) -> dict[str, tuple[float, float]]:
+        """Revolute limits for a (D,) code: the centre and width of each range kept within
+        the members' centres and widths, so no range collapses or outgrows them.
+
+        A joint whose members' ranges do not describe the same motion (some member's range
+        overlaps the reference's by less than :data:`LIMITS_AGREE`, intersection over union:
+        the objects store the part at different rest angles, as bucket handles are) keeps the
+        reference's own range, since a blend of such numbers is no range of this shape.
+        """
+        if not self.joints:
+            return {}
+        raw = np.einsum("d,djk->jk", code, self.limit_map)
+        centre, width = raw.mean(axis=1), np.abs(raw[:, 1] - raw[:, 0])
+        centres, widths = self.limits.mean(axis=2), self.limits[:, :, 1] - self.limits[:, :, 0]
+        centre = np.clip(centre, centres.min(axis=0), centres.max(axis=0))
+        width = np.clip(width, widths.min(axis=0), widths.max(axis=0))
+        own = self.limits[self.members.index(self.object_id)]
+        out = {}
+        for k, name in enumerate(self.joints):
+            if limits_agreement(self.limits[:, k], own[k]) < LIMITS_AGREE:
+                out[name] = (float(own[k, 0]), float(own[k, 1]))
+            else:
+                out[name] = (float(centre[k] - width[k] / 2), float(centre[k] + width[k] / 2))
+        return out
+
+    def metric_bases(self) -> np.ndarray:
+        """(M, 126, K) bases in metres per unit coefficient (see :func:`metric_bases`)."""
+        return metric_bases(self.bases, self.scales)
+
+    def offsets(self, coefficients: np.ndarray) -> np.ndarray:
+        """(M, 42, 3) cage vertex offsets, metres, for per-piece (M, K) ``coefficients``."""
+        return np.einsum("mk,mkvd->mvd", coefficients, self.bases) * self.scales[:, None, None]
+
+    def cages_metres(self) -> np.ndarray:
+        return self.cages * self.scales[:, None, None] + self.centres[:, None, :]
+
+
+LIMITS_AGREE = 0.5
+"""Least intersection over union of a member's range with the reference's for the members' limits to be blended."""
+
+
+def limits_agreement(ranges: np.ndarray, own: np.ndarray) -> float:
+    """The least intersection over union of (n, 2) ``ranges`` with the (2,) range ``own``."""
+    inter = np.clip(np.minimum(ranges[:, 1], own[1]) - np.maximum(ranges[:, 0], own[0]), 0.0, None)
+    union = np.maximum(ranges[:, 1], own[1]) - np.minimum(ranges[:, 0], own[0])
+    return float((inter / np.maximum(union, 1e-12)).min())
+
+
+def metric_bases(bases: np.ndarray, scales: np.ndarray) -> np.ndarray:
+    """(M, 126, K) cage displacement, metres, per unit coefficient, of (M, K, 42, 3) normalised
+    ``bases`` of pieces of (M,) ``scales`` (metres)."""
+    m, k = bases.shape[:2]
+    return (bases * scales[:, None, None, None]).reshape(m, k, -1).transpose(0, 2, 1)
+
+
+def write_reference(work: Path, ref: Reference) -> Path:
+    path = Path(work) / SYNC_DIR / f"{ref.object_id}.npz"
+    save_npz(path, members=np.array(ref.members, dtype=str), bases=ref.bases, cages=ref.cages, faces=ref.faces,
+          centres=ref.centres, scales=ref.scales, y=ref.y, maps=ref.maps, codes=ref.codes,
+          gmm_weights=ref.model.weights, gmm_means=ref.model.means, gmm_covariances=ref.model.covariances,
+          joints=np.array(ref.joints, dtype=str), limits=ref.limits, limit_map=ref.limit_map)
+    return path
+
+
+def read_reference(work: Path, object_id: str) -> Reference:
+    d = load_npz(Path(work) / SYNC_DIR / f"{object_id}.npz", "sync")
+    return Reference(object_id, [str(m) for m in d["members"]], d["bases"], d["cages"], d["faces"], d["centres"],
+                     d["scales"], d["y"], d["maps"], d["codes"],
+                     CodeModel(d["gmm_weights"], d["gmm_means"], d["gmm_covariances"]),
+                     [str(j) for j in d["joints"]], d["limits"], d["limit_map"])
+
+
+@dataclass
+class SyncRecord:
+    """One reference's synchronization: pieces, code size, rounds, energy and residuals (metres)."""
+
+    reference: str
+    pieces: int
+    code_dim: int
+    rounds: int
+    converged: bool
+    energy: float
+    residual_mean: float
+    residual_max: float
+    fit_seconds: float
+
+
+def member_limits(assets: dict[str, Asset], group: Group, ref: str, members: list[str],
+                  mirrors: dict[str, dict[str, np.ndarray]], poses: dict[str, dict[str, float]] | None = None
+                  ) -> tuple[list[str], np.ndarray]:
+    """The reference's revolute joints and, per member, the limits of its matching joint (n, J, 2).
+
+    Joints are matched through their child parts. A member's limits are counted from the
+    state ``poses[member][link]`` in which its part matches the reference's at rest (radians,
+    given for the reference's links; 0 where absent), and a member whose axis turns the
+    other way (in the object frame, after the part's map ``mirrors[member][link]``)
+    has its limits negated and swapped, so every row uses the reference's rest and sense.
+    """
+    poses = poses or {}
+    asset = assets[ref]
+    part_links = {p.top: p.links for p in parts(asset)}
+    frames = {m: assets[m].link_transforms() for m in members}
+    joints = [j for j in asset.joints if j.type == "revolute"]
+    limits = np.zeros((len(members), len(joints), 2))
+    for k, joint in enumerate(joints):
+        part = group.matches[ref].index(joint.child)
+        axis = frames[ref][joint.child][:3, :3] @ joint.axis
+        for i, member in enumerate(members):
+            theirs = assets[member].parent_joint(group.matches[member][part])
+            if theirs is None or theirs.type != "revolute":
+                limits[i, k] = (joint.lower, joint.upper)
+                continue
+            found = [mirrors.get(member, {}).get(link) for link in part_links[joint.child]]
+            mirror = next((f for f in found if f is not None), np.eye(3))
+            at = next((poses[member][n] for n in part_links[joint.child] if n in poses.get(member, {})), 0.0)
+            other = np.linalg.det(mirror) * mirror @ frames[member][theirs.child][:3, :3] @ theirs.axis
+            lower, upper = theirs.lower - at, theirs.upper - at
+            limits[i, k] = (lower, upper) if axis @ other >= 0 else (-upper, -lower)
+    return [j.name for j in joints], limits
+
+
+def sync(work: Path, members: list[str], config: SyncConfig | None = None, *, weights: Path | None = None,
+         seed: int = 0, device: str = "auto", progress: Progress | None = None) -> list[SyncRecord]:
+    """Synchronize every member of a training split as a reference; write ``sync/`` and ``sync.json``.
+
+    Reads the work folder's pieces and correspondences and the fine-tuned bases
+    (``bases.pt``, or ``weights``). A work folder whose ``sync.json`` matches the
+    members, settings and weights is left as it is.
+    """
+
+    config = config or SyncConfig()
+    work = Path(work)
+    weights = Path(weights) if weights else work / MODEL_FILE
+    if not weights.is_file():
+        raise ArtiaugError("no fine-tuned bases", path=weights, fix="run 'artiaug train' first")
+    decomposed = read_json(work / DECOMPOSE_FILE)
+    fingerprint = digest(sorted(members), asdict(config), seed, file_digest(weights), decomposed.get("fingerprint"))
+    path = work / SYNC_FILE
+    previous = current(path, fingerprint, [work / SYNC_DIR / f"{m}.npz" for m in members])
+    if previous is not None:
+        return [SyncRecord(**r) for r in previous["references"]]
+    dev = select_device(device)
+    network, _ = load_checkpoint(weights, dev)
+    items = {m: read_object_pieces(work, m) for m in members}
+    ingested = read_ingest(work)
+    folders = ingested.folders
+    group = next(g for g in ingested.groups if members[0] in g.members)
+    assets = {m: load_object(folders[m]) for m in members}
+    records = []
+    for ref in members:
+        if progress:
+            progress(ref)
+        start = time.perf_counter()
+        rng = seeded_rng(seed, "sync", ref)
+        prepared = [prepare_piece(h, network.config.points, rng) for h in items[ref].pieces]
+        bases = predict_bases(network, prepared, dev)
+        k = network.config.bases
+        y = np.zeros((len(members), len(prepared), k))
+        mirrors: dict[str, dict[str, np.ndarray]] = {}
+        poses: dict[str, dict[str, float]] = {}
+        for i, other in enumerate(members):
+            if other == ref:
+                continue
+            corr = read_correspondence(work, ref, other)
+            mirrors[other] = {items[ref].links[int(items[ref].piece_link[m])]: corr.transforms[j][:3, :3]
+                              for j, m in enumerate(corr.pieces)}
+            poses[other] = {items[ref].links[int(items[ref].piece_link[m])]: float(corr.poses[j])
+                            for j, m in enumerate(corr.pieces)}
+            for j, m in enumerate(corr.pieces):
+                target = prepared[m].frame.to_unit(corr.counterpart(items[other].samples, j))
+                if too_few(target, ref, other, int(m), "left undeformed towards it"):
+                    continue
+                y[i, m] = fit_coefficients(prepared[m], bases[m], target, config.fit_rounds, config.fit_ridge,
+                                            points=2048)
+        joints, limits = member_limits(assets, group, ref, members, mirrors, poses)
+        fit_seconds = time.perf_counter() - start
+        scales = np.array([p.frame.scale for p in prepared])
+        result = synchronize(metric_bases(bases, scales), y, config)
+        limit_map = np.linalg.lstsq(result.codes, limits.reshape(len(members), -1), rcond=None)[0]
+        reference = Reference(ref, list(members), bases, np.stack([p.cage for p in prepared]), prepared[0].faces,
+                              np.stack([p.frame.centre for p in prepared]), scales, y, result.maps, result.codes,
+                              fit_code_model(result.codes, config, seed), joints, limits,
+                              limit_map.reshape(result.codes.shape[1], len(joints), 2))
+        write_reference(work, reference)
+        records.append(SyncRecord(ref, len(prepared), result.codes.shape[1], len(result.energy), result.converged,
+                                  result.energy[-1] if result.energy else 0.0, float(result.residual.mean()),
+                                  float(result.residual.max()), fit_seconds))
+    write_json(path, {"fingerprint": fingerprint, "members": members, "config": config, "seed": seed,
+                      "weights": str(weights), "references": records})
+    return records

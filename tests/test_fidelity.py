@@ -1,0 +1,81 @@
+"""Part fidelity on a real bucket: its wire handle stretched, bent, and pulled off its ears."""
+
+import copy
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from artiaug.asset import Asset
+from artiaug.fidelity import joint_gaps, part_distortion
+from artiaug.io.dataset import load_object
+
+BUCKET = "100431"
+
+
+@pytest.fixture(scope="module")
+def bucket(shared_dataset: Path) -> Asset:
+    asset = load_object(shared_dataset / BUCKET)
+    assert [j.type for j in asset.joints if j.movable] == ["revolute"], "a bucket with one handle"
+    return asset
+
+
+def _handle(asset: Asset) -> tuple[str, str]:
+    joint = next(j for j in asset.joints if j.movable)
+    return joint.name, joint.child
+
+
+def _moved(asset: Asset, link: str, move: Callable[[np.ndarray], np.ndarray]) -> Asset:
+    """A copy of ``asset`` whose link ``link`` has every visual vertex moved by ``move`` ((N, 3) -> (N, 3))."""
+    out = copy.deepcopy(asset)
+    for visual in out.links[link].visuals:
+        visual.mesh = visual.mesh.with_vertices(move(visual.mesh.vertices))
+    return out
+
+
+def _axis(asset: Asset, joint_name: str) -> tuple[np.ndarray, np.ndarray]:
+    joint = asset.joint(joint_name)
+    frame = asset.link_transforms()[joint.child]
+    direction = frame[:3, :3] @ joint.axis
+    return frame[:3, 3], direction / np.linalg.norm(direction)
+
+
+def test_an_affine_stretch_is_no_distortion_and_keeps_the_handle_on_its_axis(bucket):
+    joint, link = _handle(bucket)
+    point, direction = _axis(bucket, joint)
+    # stretched by a fifth along the axis (a wider bucket's wider handle), about a point of the axis
+    stretch = np.eye(3) + 0.2 * np.outer(direction, direction)
+    sample = _moved(bucket, link, lambda v: (v - point) @ stretch.T + point)
+    assert part_distortion(bucket, sample)[link] < 1e-9
+    assert joint_gaps(bucket, sample)[joint] < 1e-9
+    assert part_distortion(bucket, bucket)[link] < 1e-9
+
+
+def test_a_kinked_handle_is_distorted(bucket):
+    joint, link = _handle(bucket)
+    point, direction = _axis(bucket, joint)
+    size = np.linalg.norm(np.ptp(np.concatenate([v.mesh.vertices for v in bucket.links[link].visuals]), axis=0))
+
+    def kink(v: np.ndarray) -> np.ndarray:
+        along = (v - point) @ direction
+        t = (along - along.min()) / np.ptp(along)  # 0 at one ear, 1 at the other
+        bump = 0.08 * size * np.exp(-(((t - 0.5) / 0.05) ** 2))  # a sharp bend at the middle of the span
+        lift = np.cross(direction, [0.0, 0.0, 1.0]) if abs(direction[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+        return v + bump[:, None] * lift / np.linalg.norm(lift)
+
+    kinked = part_distortion(bucket, _moved(bucket, link, kink))[link]
+    assert kinked > 0.01
+    smooth = part_distortion(bucket, _moved(bucket, link, lambda v: v * 1.1))[link]
+    assert smooth < 1e-9 < kinked
+
+
+def test_a_handle_pulled_off_its_ears_has_a_gap(bucket):
+    joint, link = _handle(bucket)
+    _, direction = _axis(bucket, joint)
+    away = np.cross(direction, [1.0, 0.0, 0.0]) if abs(direction[0]) < 0.9 else np.cross(direction, [0, 1.0, 0])
+    away /= np.linalg.norm(away)
+    shift = 0.05 * bucket.bbox_diagonal()
+    pulled = _moved(bucket, link, lambda v: v + shift * away)
+    gap = joint_gaps(bucket, pulled)[joint]
+    assert 0.01 < gap <= 0.05 + 1e-9
