@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 from harness import machine, parser
 
-from artiaug.generate import seeded_rng
 from artiaug.io.dataset import load_object
 from artiaug.metrics import chamfer, chamfer_matrix, object_cloud
+from artiaug.stages import seeded_rng
 
 POINTS = 4096
 
