@@ -20,16 +20,8 @@ from pathlib import Path
 import numpy as np
 from harness import machine, parser
 
-from artiaug.io.dataset import load_object
-from artiaug.metrics import chamfer, chamfer_matrix, object_cloud
-from artiaug.stages import seeded_rng
-
-POINTS = 4096
-
-
-def _cloud(folder: Path, seed: int) -> np.ndarray:
-    """The metrics' cloud of a sample folder, drawn as ``evaluate`` draws it."""
-    return object_cloud(load_object(folder), POINTS, seeded_rng(seed, "cloud", folder.name))
+from artiaug.metrics import chamfer, chamfer_matrix
+from artiaug.stages.evaluate import clouds
 
 
 def main() -> None:
@@ -38,26 +30,26 @@ def main() -> None:
     args = cli.parse_args()
     summary = json.loads((args.evaluation / "evaluation.json").read_text())["summary"]
     test_ids = summary["test"]
-    test = [object_cloud(load_object(args.data / t), POINTS, seeded_rng(0, "cloud", t)) for t in test_ids]
+    test = clouds([args.data / t for t in test_ids], 0)
     result: dict = {"benchmark": __doc__.splitlines()[0], "machine": machine(cpus=os.cpu_count()),
                     "category": summary["category"], "seeds": {}}
     for seed in summary["seeds"]:
         drawn = json.loads((args.evaluation / "uncorrected" / f"seed{seed}" / "report.json").read_text())["samples"]
         ours = {r["name"]: r for r in json.loads(
             (args.evaluation / "ours" / f"seed{seed}" / "report.json").read_text())["samples"]}
-        clouds = [_cloud(Path(r["path"]), seed) for r in drawn]
-        nearest = chamfer_matrix(clouds, test).argmin(axis=0)
+        made = clouds([Path(r["path"]) for r in drawn], seed)
+        nearest = chamfer_matrix(made, test).argmin(axis=0)
         rows, moved = [], []
         for t, (test_id, i) in enumerate(zip(test_ids, nearest, strict=True)):
             record = drawn[int(i)]
             after = ours.get(record["name"])
             row = {"test": test_id, "draw": record["name"], "passed_as_drawn": record["passed"],
-                   "distance_drawn": round(float(chamfer(clouds[int(i)], test[t])), 7)}
+                   "distance_drawn": round(float(chamfer(made[int(i)], test[t])), 7)}
             if after is not None and after["passed"]:
-                corrected = _cloud(Path(after["path"]), seed)
+                [corrected] = clouds([Path(after["path"])], seed)
                 row.update(corrected=bool(after["correction"].get("taken")),
                            correction_chamfer=round(float(after["correction"].get("chamfer", 0.0)), 5),
-                           moved=round(float(chamfer(clouds[int(i)], corrected)), 7),
+                           moved=round(float(chamfer(made[int(i)], corrected)), 7),
                            distance_ours=round(float(chamfer(corrected, test[t])), 7))
                 if row["corrected"]:
                     moved.append(row["moved"])

@@ -5,7 +5,6 @@ from __future__ import annotations
 import logging
 import shutil
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,7 +25,7 @@ from artiaug.stages import Stages, quiet
 from artiaug.stages.ingest import default_work, demo_data, ingest, split
 from artiaug.stages.sample import SampleRecord, rejection_reasons, sample
 from artiaug.stages.sync import sync
-from artiaug.stages.train import fit_shots
+from artiaug.stages.train import EpochProgress, fit_shots
 
 log = logging.getLogger(__name__)
 
@@ -62,8 +61,6 @@ class AugmentSummary:
     skipped: dict[str, str] = field(default_factory=dict)
 
 
-
-
 def write_sheets(out: Path, references: dict[str, Path], records: list[SampleRecord], count: int) -> list[Path]:
     """One contact sheet per reference: the reference and its first ``count`` samples (rendered headless)."""
     written = []
@@ -84,7 +81,7 @@ def write_sheets(out: Path, references: dict[str, Path], records: list[SampleRec
 
 def augment(data: Path | None, category: str, out: Path, settings: Settings, *, work: Path | None = None,
             device: str = "auto", force: bool = False, stages: Stages | None = None,
-            epochs: Callable[[int, float], None] | None = None) -> AugmentSummary:
+            epochs: EpochProgress | None = None) -> AugmentSummary:
     """Every stage in order: (demo data,) ingest, decompose, train, sync, sample, contact sheets, report.
 
     ``data`` None runs on procedural demo objects of ``category``. Each stage

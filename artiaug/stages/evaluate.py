@@ -17,7 +17,6 @@ the distribution metrics, which are computed on every attempted sample.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -28,27 +27,19 @@ from artiaug.io.dataset import load_object
 from artiaug.io.workfolder import EVALUATION_FILE, write_json
 from artiaug.metrics import Scores, object_cloud, score
 from artiaug.settings import Settings
-from artiaug.stages import Stages, quiet, seeded_rng
+from artiaug.stages import Progress, Stages, quiet, seeded_rng
 from artiaug.stages.ingest import default_work, ingest, split
 from artiaug.stages.sample import sample
 from artiaug.stages.sync import sync
 from artiaug.stages.train import fit_shots
 
 METHODS = ("shots", "scaling", "independent", "uncorrected", "ours")
-
-
 MODE = {"scaling": "scaling", "independent": "independent", "uncorrected": "synchronized", "ours": "synchronized"}
-
-
 UNCORRECTED = "uncorrected"
 """Ours without the physics step: ``per_shape`` codes drawn per shot, neither corrected, trimmed nor
 settled, and every draw scored (validity is then the share that passed as drawn), so that what
 correction does to the distribution shows against ``ours``."""
-
-
 POINTS = 4096
-
-
 
 
 @dataclass
@@ -116,8 +107,9 @@ class Evaluation:
         return "\n".join(lines) + "\n"
 
 
-def _clouds(folders: list[Path], seed: int, progress: Callable[[str], None] | None = None) -> list[np.ndarray]:
-
+def clouds(folders: list[Path], seed: int, progress: Progress | None = None) -> list[np.ndarray]:
+    """(POINTS, 3) normalised surface cloud of each object folder at rest, drawn from ``seed`` and the
+    folder's name: the clouds every method is scored on."""
     out = []
     for folder in folders:
         if progress:
@@ -150,13 +142,13 @@ def evaluate(data: Path, category: str, out: Path, settings: Settings, *, work: 
                            element="--shots", fix="use fewer shots or more objects")
     folders = ingested.folders
     fit_shots(work, ingested, shots, settings, device, stages)
-    test = _clouds([folders[t] for t in test_ids], 0, stages("test clouds", len(test_ids)))
+    test = clouds([folders[t] for t in test_ids], 0, stages("test clouds", len(test_ids)))
     result = Evaluation(category, shots, test_ids, settings.per_shape, list(seeds))
     for seed in seeds:
         rng = np.random.default_rng([seed, 1])
         if "shots" in methods:
-            clouds = _clouds([folders[s] for s in shots], seed)
-            result.results.append(MethodResult("shots", seed, score(clouds, test, rng), len(shots), None))
+            given = clouds([folders[s] for s in shots], seed)
+            result.results.append(MethodResult("shots", seed, score(given, test, rng), len(shots), None))
         run = replace(settings, seed=seed)
         if any(m in methods for m in ("independent", "ours")):
             sync(work, shots, run.sync, seed=seed, device=device, progress=stages(f"sync {seed}", len(shots)))
@@ -172,9 +164,9 @@ def evaluate(data: Path, category: str, out: Path, settings: Settings, *, work: 
             if not paths:
                 raise ArtiaugError(f"no {method} sample of seed {seed} was accepted in {len(records)} attempts",
                                    path=target, fix="raise [augment] attempts, or look at the rejected reports")
-            clouds = _clouds(paths, seed, stages(f"score {method} {seed}", len(paths)))
+            made = clouds(paths, seed, stages(f"score {method} {seed}", len(paths)))
             accepted = [r for r in records if r.passed]
-            result.results.append(MethodResult(method, seed, score(clouds, test, rng), len(records),
+            result.results.append(MethodResult(method, seed, score(made, test, rng), len(records),
                                                len(accepted), sum(r.first_try for r in records),
                                                float(np.mean([r.apd for r in accepted])) if accepted else None))
     result.seconds = time.perf_counter() - start

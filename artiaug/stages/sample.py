@@ -55,8 +55,6 @@ log = logging.getLogger(__name__)
 MODES: tuple[str, ...] = get_args(Mode)
 
 
-
-
 @dataclass
 class SampleRecord:
     """One attempt at a sample: where it went, whether it passed validation, why not (``reason``, and

@@ -154,7 +154,7 @@ def fine_tune(work: Path, *, weights: Path | None = None, members: list[str] | N
 
 
 def train_shots(work: Path, shots: list[str], settings: Settings, device: str = "auto",
-                progress: Callable[[int, float], None] | None = None) -> dict | None:
+                progress: EpochProgress | None = None) -> dict | None:
     """Fine-tune the shipped bases on the shots unless ``bases.pt`` already is that (the work folder's
     ``train.json`` is :func:`~artiaug.io.workfolder.current` for the shots, the decomposition, the
     ``[train]`` settings and the seed); the record, or ``None``."""
@@ -171,7 +171,7 @@ def train_shots(work: Path, shots: list[str], settings: Settings, device: str = 
 
 
 def fit_shots(work: Path, ingested: IngestSummary, shots: list[str], settings: Settings, device: str = "auto",
-              stages: Stages = quiet, epochs: Callable[[int, float], None] | None = None) -> dict[str, float]:
+              stages: Stages = quiet, epochs: EpochProgress | None = None) -> dict[str, float]:
     """Decompose the shots and fine-tune the bases on them (each skipped when already current);
     the seconds each took."""
     times = {}
