@@ -313,24 +313,29 @@ def train(
     work = _work(work, category)
     resolved = load_settings(ingest_stage.read_ingest(work).category, settings)
     config = replace(FINE_TUNE, epochs=epochs or resolved.train.epochs, lr=resolved.train.lr,
-                     freeze_encoder=resolved.train.freeze_encoder, seed=resolved.seed if seed is None else seed)
+                     freeze_encoder=resolved.train.freeze_encoder, physics=resolved.train.physics,
+                     seed=resolved.seed if seed is None else seed)
     with _epoch_progress("train") as bar:
         task = bar.add_task("train", total=config.epochs, loss="-")
         record = fine_tune(work, weights=weights, config=config, max_pairs=resolved.train.max_pairs, device=device,
-                           progress=lambda e, loss: bar.update(task, completed=e + 1, loss=f"{loss:.3g}"))
+                           progress=lambda e, loss: bar.update(task, completed=e + 1, loss=f"{loss:.3g}"),
+                           settings=resolved)
     _training_table("train", record)
     console.print(f"wrote {work / MODEL_FILE}")
 
 
 def _training_table(label: str, record: dict) -> None:
     table = Table(title=f"{label}: {record['seconds']:.0f} s")
-    for col in ("pairs", "epochs", "first epoch chamfer", "last epoch chamfer", "fit before", "fit after"):
+    physics = record.get("epoch_physics") or []
+    columns = ["pairs", "epochs", "first epoch chamfer", "last epoch chamfer", "fit before", "fit after"]
+    for col in columns + (["L_phy first, last epoch"] if physics else []):
         table.add_column(col)
     losses = record["epoch_chamfer"]
     pairs = record.get("pairs") or sum(record.get("corpus", {}).values())
-    table.add_row(str(pairs), str(len(losses)), f"{losses[0]:.4g}", f"{losses[-1]:.4g}",
-                  f"{record['fit_before']:.4g}" if "fit_before" in record else "-",
-                  f"{record['fit_after']:.4g}" if "fit_after" in record else "-")
+    row = [str(pairs), str(len(losses)), f"{losses[0]:.4g}", f"{losses[-1]:.4g}",
+           f"{record['fit_before']:.4g}" if "fit_before" in record else "-",
+           f"{record['fit_after']:.4g}" if "fit_after" in record else "-"]
+    table.add_row(*row, *([f"{physics[0]:.3g}, {physics[-1]:.3g}"] if physics else []))
     console.print(table)
 
 

@@ -371,13 +371,15 @@ class PieceField:
     hinges: list[Hinge] = field(default_factory=list)
 
     def displacements(self, offsets: np.ndarray) -> list[np.ndarray]:
-        """Per part (N_p, 3) displacements for cage vertex ``offsets`` (M, 42, 3), metres.
+        """Per part (N_p, 3) displacements for cage vertex ``offsets`` (M, 42, 3), metres; the field moves
+        each coordinate alike, so (M, 42, W) ``offsets`` give (N_p, W) columns moved alike.
 
         A hinged child's rows away from its hinge are its own field translated so that its pivot
         goes where the parent's field takes it (s = 0), its hinge rows the parent's field (s = 1),
         mixed in between, so :func:`attach` then has only the parent's own translation to add.
         """
-        flat = np.asarray(offsets, np.float64).reshape(-1, 3)
+        offsets = np.asarray(offsets, np.float64)
+        flat = offsets.reshape(-1, offsets.shape[-1])
         out = [op @ flat for op in self.operators]
         moved: dict[int, tuple[Hinge, np.ndarray]] = {}
         for h in self.hinges:

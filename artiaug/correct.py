@@ -219,7 +219,7 @@ class Kinematics:
         return self.origins[p] + theta @ self.origin_responses[p]
 
 
-def _part_bodies(pm: PieceModel, lay: Layout) -> list[int]:
+def part_bodies(pm: PieceModel, lay: Layout) -> list[int]:
     """The MuJoCo body of each part of ``lay``: the world body for the root, else the body named after its top."""
     return [0 if pp.part.joint is None else int(pm.model.body(pp.part.top).id) for pp in lay.parts]
 
@@ -238,7 +238,7 @@ def depth_gradients(pm: PieceModel, lay: Layout, kin: Kinematics, theta: np.ndar
 
     model = pm.model
     data = mujoco.MjData(model)
-    bodies = _part_bodies(pm, lay)
+    bodies = part_bodies(pm, lay)
     out = np.zeros((len(found), kin.params))
     for i, e in enumerate(found):
         data.qpos[:] = e.qpos

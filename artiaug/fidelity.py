@@ -13,9 +13,17 @@ topology, same order), so each part can be compared vertex for vertex.
   distance from the joint's axis to the nearest vertex of the child part, in
   the sample less that in the reference (0 if not farther), over the sample's
   diagonal: a handle whose end left its ear on the rim has a gap.
+- **Form limits**: how much of either the shots themselves imply. Deformed
+  towards each other shot by its fitted coefficients, a reference's parts
+  take that shot's form, with its own bends; a sample whose part is more
+  distorted than every such reconstruction of the shots, or whose joint gap
+  is wider than theirs and than the validation tolerance, left the range of
+  forms the shots span (a wire handle kinked or gone wavy, an end off its ear).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -72,3 +80,39 @@ def joint_gaps(reference: Asset, sample: Asset) -> dict[str, float]:
         gap = _axis_distance(sample, part.joint, after) - _axis_distance(reference, part.joint, before)
         out[part.joint] = max(gap, 0.0) / diagonal
     return out
+
+
+@dataclass(frozen=True)
+class FormLimits:
+    """The most distortion and joint gap a sample of one reference may show (see the module docstring).
+
+    Attributes:
+        distortion: top link of each moving part -> the largest distortion of any reconstruction of
+            the shots from the reference (share of the part's diagonal).
+        gaps: revolute joint -> the largest gap of any reconstruction, or the tolerance where larger
+            (share of the diagonal).
+    """
+
+    distortion: dict[str, float] = field(default_factory=dict)
+    gaps: dict[str, float] = field(default_factory=dict)
+
+    @classmethod
+    def of(cls, reference: Asset, reconstructions: list[Asset], tolerance: float) -> FormLimits:
+        """The limits the ``reconstructions`` of the shots from ``reference`` set; a gap within
+        ``tolerance`` (share of the diagonal, validation's) is never held against a sample."""
+        distortion: dict[str, float] = {}
+        gaps: dict[str, float] = {j.name: tolerance for j in reference.joints if j.type == "revolute"}
+        for asset in reconstructions:
+            for name, value in part_distortion(reference, asset).items():
+                distortion[name] = max(distortion.get(name, 0.0), value)
+            for name, value in joint_gaps(reference, asset).items():
+                gaps[name] = max(gaps.get(name, tolerance), value)
+        return cls(distortion, gaps)
+
+    def beyond(self, distortion: dict[str, float], gaps: dict[str, float]) -> list[str]:
+        """What of a sample's ``distortion`` and ``gaps`` exceeds the limits, one phrase each (empty: none)."""
+        out = [f"{name} distortion {value:.3f} beyond the shots' {self.distortion[name]:.3f}"
+               for name, value in distortion.items() if name in self.distortion and value > self.distortion[name]]
+        out += [f"{name} gap {value:.3f} beyond {self.gaps[name]:.3f}"
+                for name, value in gaps.items() if name in self.gaps and value > self.gaps[name]]
+        return out

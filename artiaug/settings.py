@@ -3,10 +3,10 @@
 A file may hold any of these tables (every key optional)::
 
     [augment]    shots, per_shape, seed, blend, hinge, axis_span, unturn, min_quality, max_redraws,
-                 sheet, attempts, trim, min_kept
+                 sheet, attempts, trim, min_kept, form
     [correct]    any field of CorrectConfig (enabled, steps, margin, aim, ...)
     [decompose]  any field of DecomposeConfig (threshold, max_pieces, ...)
-    [train]      epochs, max_pairs, lr, freeze_encoder
+    [train]      epochs, max_pairs, lr, freeze_encoder, physics
     [sync]       any field of SyncConfig (code_dim, components, covariance_reg, spread, ...)
     [validate]   steps, tolerance, contacts, states (fractions of each other joint's range
                  at which it sits while one joint sweeps, besides its limits), others
@@ -38,7 +38,8 @@ random per-link scaling (the baseline)."""
 
 @dataclass(frozen=True)
 class TrainSettings:
-    """Fine-tuning: epochs, most (piece, counterpart) pairs, Adam learning rate, whether the encoder stays fixed.
+    """Fine-tuning: epochs, most (piece, counterpart) pairs, Adam learning rate, whether the encoder stays fixed,
+    and ``physics``, the weight of the physics term L_phy (0: off; see :mod:`artiaug.physics`).
 
     ``artiaug train`` fine-tunes with the same defaults (:data:`artiaug.stages.train.FINE_TUNE` is built from them).
     """
@@ -47,6 +48,7 @@ class TrainSettings:
     max_pairs: int = 200
     lr: float = 1e-3
     freeze_encoder: bool = True
+    physics: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -81,6 +83,9 @@ class Settings:
             sample still failing, if every trimmed joint keeps at least ``min_kept`` of its
             reference's range (recorded in the sample's ``meta.json``).
         min_kept: see ``trim``.
+        form: reject a sample whose moving part is more distorted, or farther from its joint, than
+            every reconstruction of the shots from its reference (:class:`artiaug.fidelity.FormLimits`);
+            random scaling, which has no reconstructions, is not held to it.
         source: the settings file read, ``None`` for defaults.
     """
 
@@ -98,6 +103,7 @@ class Settings:
     attempts: int = 4
     trim: bool = True
     min_kept: float = 0.5
+    form: bool = True
     decompose: DecomposeConfig = field(default_factory=DecomposeConfig)
     train: TrainSettings = field(default_factory=TrainSettings)
     sync: SyncConfig = field(default_factory=SyncConfig)

@@ -83,10 +83,19 @@ def reposed(asset: Asset, pieces: list[Hull], piece_link: list[str], name: str, 
     return asset.reposed(name, value), moved
 
 
+def distinct_rows(points: np.ndarray) -> np.ndarray:
+    """The distinct rows of (N, 3) ``points`` in lexicographic order, as ``np.unique(points, axis=0)`` gives
+    them, by one lexsort (several times faster: correction composes samples by the hundred)."""
+    ordered = points[np.lexsort(points.T[::-1])]
+    keep = np.ones(len(ordered), dtype=bool)
+    keep[1:] = np.any(ordered[1:] != ordered[:-1], axis=1)
+    return ordered[keep]
+
+
 def thickened(points: np.ndarray, min_thickness: float) -> np.ndarray:
     """(N', 3) distinct ``points`` (N, 3), with a copy on each side along every principal direction
     in which they are thinner than ``min_thickness`` metres, so that their hull has that thickness."""
-    points = np.unique(np.asarray(points, dtype=np.float64), axis=0)
+    points = distinct_rows(np.asarray(points, dtype=np.float64))
     _, directions, extent = _principal(points)
     for d, e in zip(directions, extent, strict=True):
         if e < min_thickness:

@@ -137,7 +137,7 @@ def _category(data: Path, category: str, root: Path, config: TrainConfig) -> dic
     scratch = BasisNetwork(NetworkConfig())
     t0 = time.perf_counter()
     scratch_pairs = subsample(category_pairs(work, shots), 200, config.seed)  # what fine_tune takes
-    train(scratch, prepare_pairs(scratch_pairs, scratch.config.points, config.seed),
+    train(scratch, prepare_pairs([(p.hull, p.target) for p in scratch_pairs], scratch.config.points, config.seed),
           replace(config, freeze_encoder=False), torch.device("cpu"))  # a random encoder must learn
     scratch_s = time.perf_counter() - t0
     networks = {"c_scratch": scratch, "d_pretrained": pretrained, "e_finetuned": finetuned}

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from artiaug.asset import Asset
-from artiaug.fidelity import joint_gaps, part_distortion
+from artiaug.fidelity import FormLimits, joint_gaps, part_distortion
 from artiaug.io.dataset import load_object
 
 BUCKET = "100431"
@@ -52,7 +52,8 @@ def test_an_affine_stretch_is_no_distortion_and_keeps_the_handle_on_its_axis(buc
     assert part_distortion(bucket, bucket)[link] < 1e-9
 
 
-def test_a_kinked_handle_is_distorted(bucket):
+def _kinked(bucket: Asset, height: float) -> Asset:
+    """The bucket with a sharp bend of ``height`` x the handle's size at the middle of its span."""
     joint, link = _handle(bucket)
     point, direction = _axis(bucket, joint)
     size = np.linalg.norm(np.ptp(np.concatenate([v.mesh.vertices for v in bucket.links[link].visuals]), axis=0))
@@ -60,11 +61,16 @@ def test_a_kinked_handle_is_distorted(bucket):
     def kink(v: np.ndarray) -> np.ndarray:
         along = (v - point) @ direction
         t = (along - along.min()) / np.ptp(along)  # 0 at one ear, 1 at the other
-        bump = 0.08 * size * np.exp(-(((t - 0.5) / 0.05) ** 2))  # a sharp bend at the middle of the span
+        bump = height * size * np.exp(-(((t - 0.5) / 0.05) ** 2))
         lift = np.cross(direction, [0.0, 0.0, 1.0]) if abs(direction[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
         return v + bump[:, None] * lift / np.linalg.norm(lift)
 
-    kinked = part_distortion(bucket, _moved(bucket, link, kink))[link]
+    return _moved(bucket, link, kink)
+
+
+def test_a_kinked_handle_is_distorted(bucket):
+    _, link = _handle(bucket)
+    kinked = part_distortion(bucket, _kinked(bucket, 0.08))[link]
     assert kinked > 0.01
     smooth = part_distortion(bucket, _moved(bucket, link, lambda v: v * 1.1))[link]
     assert smooth < 1e-9 < kinked
@@ -79,3 +85,17 @@ def test_a_handle_pulled_off_its_ears_has_a_gap(bucket):
     pulled = _moved(bucket, link, lambda v: v + shift * away)
     gap = joint_gaps(bucket, pulled)[joint]
     assert 0.01 < gap <= 0.05 + 1e-9
+
+
+def test_form_limits_hold_samples_to_the_shots_range(bucket):
+    """Reconstructions bent up to 4% of the handle set the limit: a sample bent 2% passes, one bent 8%
+    does not, and a gap within the tolerance is never held against a sample."""
+    joint, link = _handle(bucket)
+    limits = FormLimits.of(bucket, [_kinked(bucket, 0.04), _kinked(bucket, 0.01)], tolerance=0.01)
+    assert limits.distortion[link] == pytest.approx(part_distortion(bucket, _kinked(bucket, 0.04))[link])
+    assert limits.gaps[joint] == 0.01
+    assert limits.beyond(part_distortion(bucket, _kinked(bucket, 0.02)), {joint: 0.005}) == []
+    [why] = limits.beyond(part_distortion(bucket, _kinked(bucket, 0.08)), {joint: 0.0})
+    assert why.startswith(f"{link} distortion")
+    [why] = limits.beyond({}, {joint: 0.02})
+    assert why.startswith(f"{joint} gap 0.020")

@@ -5,10 +5,14 @@ coefficients and keeps the best fit, the previous coefficients included, so it
 never leaves a pair worse off than the coefficients the theta-steps trained with.
 
 Loss of a theta-step, for pairs (piece c, target points Q) with z fixed:
-Chamfer(c deformed by Phi B_theta z, Q) + lambda_orth * L_orth + lambda_sp * L_sp,
-where L_orth is the mean squared dot product between different (normalised)
-bases and L_sp the mean absolute basis entry. Pure computation on arrays and
-tensors; the caller saves the weights.
+Chamfer(c deformed by Phi B_theta z, Q) + lambda_orth * L_orth + lambda_sp * L_sp
++ lambda_phy * L_phy, where L_orth is the mean squared dot product between
+different (normalised) bases, L_sp the mean absolute basis entry and L_phy a
+physics term given by the caller (:data:`Physics`: the penetration of the
+shapes the pairs' deformations compose, :mod:`artiaug.physics`), linearised
+once per epoch at its z-step: each theta-step adds its gradient with respect to
+the cage offsets of the pairs in the batch, as an unbiased share of the whole.
+Pure computation on arrays and tensors; the caller saves the weights.
 """
 
 from __future__ import annotations
@@ -45,6 +49,7 @@ class TrainConfig:
         freeze_encoder: train the decoder only and keep the point encoder as it is
             (fine-tuning: the pre-trained features stay, the bases adapt); the point
             codes are then computed once and each step runs the decoder only.
+        physics: lambda_phy, the weight of the physics term (0: off; it needs a :data:`Physics`).
     """
 
     epochs: int = 20
@@ -58,6 +63,12 @@ class TrainConfig:
     regularisation: float = FIT_RIDGE
     seed: int = 0
     freeze_encoder: bool = False
+    physics: float = 0.0
+
+
+Physics = Callable[[np.ndarray, np.ndarray], tuple[float, np.ndarray]]
+"""(P, K, 42, 3) bases and (P, K) coefficients of every pair -> L_phy and its gradient (P, 42, 3)
+with respect to each pair's cage offsets sum_k z_k B_k, in its piece's normalised frame."""
 
 
 @dataclass
@@ -70,10 +81,12 @@ class TrainingPair:
 
 @dataclass
 class TrainLog:
-    """Losses per epoch and the time taken."""
+    """Losses per epoch (``physics``: L_phy at each epoch's z-step, where there is a physics term)
+    and the time taken."""
 
     chamfer: list[float] = field(default_factory=list)
     total: list[float] = field(default_factory=list)
+    physics: list[float] = field(default_factory=list)
     seconds: float = 0.0
 
 
@@ -132,12 +145,6 @@ def _fit(network: BasisNetwork, pairs: list[TrainingPair], device: torch.device,
     return bases, np.stack(z) if z else np.zeros((0, network.config.bases))
 
 
-def solve_all(network: BasisNetwork, pairs: list[TrainingPair], device: torch.device, config: TrainConfig,
-              codes: torch.Tensor | None = None, start: np.ndarray | None = None) -> np.ndarray:
-    """(P, K) coefficients of every pair for the network's current bases (``codes``, ``start``: see :func:`_fit`)."""
-    return _fit(network, pairs, device, config, codes, start)[1]
-
-
 def mean_fit(network: BasisNetwork, pairs: list[TrainingPair], device: torch.device, config: TrainConfig) -> float:
     """Mean squared Chamfer distance of every pair after its coefficients are solved (normalised units)."""
     bases, z = _fit(network, pairs, device, config)
@@ -161,8 +168,9 @@ def regularisers(bases: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def train(network: BasisNetwork, pairs: list[TrainingPair], config: TrainConfig, device: torch.device,
-          progress: Callable[[int, float], None] | None = None) -> TrainLog:
-    """Alternate z-steps and theta-steps for ``config.epochs`` epochs; ``progress(epoch, loss)`` after each."""
+          progress: Callable[[int, float], None] | None = None, physics: Physics | None = None) -> TrainLog:
+    """Alternate z-steps and theta-steps for ``config.epochs`` epochs; ``progress(epoch, loss)`` after each;
+    with ``physics`` and ``config.physics`` > 0, L_phy joins the loss."""
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     network.to(device)
@@ -174,8 +182,13 @@ def train(network: BasisNetwork, pairs: list[TrainingPair], config: TrainConfig,
     start = time.perf_counter()
     solved = None
     for epoch in range(config.epochs):
-        solved = solve_all(network, pairs, device, config, codes, solved)
+        bases_now, solved = _fit(network, pairs, device, config, codes, solved)
         z = torch.tensor(solved, dtype=torch.float32, device=device)
+        push, phy = None, 0.0
+        if physics is not None and config.physics > 0:
+            phy, grad = physics(bases_now, solved)
+            history.physics.append(phy)
+            push = torch.tensor(config.physics * grad, dtype=torch.float32, device=device)
         network.train()
         order = rng.permutation(len(pairs))
         losses, totals = [], []
@@ -201,11 +214,14 @@ def train(network: BasisNetwork, pairs: list[TrainingPair], config: TrainConfig,
             fit = _chamfer_torch(moved, tgt).mean()
             orth, sparse = regularisers(bases)
             loss = fit + config.orthogonality * orth + config.sparsity * sparse
+            total = float(loss.detach()) + config.physics * phy
+            if push is not None:  # the batch's share of the L_phy gradient, scaled to the whole
+                loss = loss + len(pairs) / len(idx) * (push[rows] * offsets).sum()
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
             losses.append(float(fit.detach()))
-            totals.append(float(loss.detach()))
+            totals.append(total)
         schedule.step()
         history.chamfer.append(float(np.mean(losses)) if losses else 0.0)
         history.total.append(float(np.mean(totals)) if totals else 0.0)

@@ -23,7 +23,7 @@ from artiaug.compose import Layout, PieceField, compose, layout, piece_field, sc
 from artiaug.correct import Corrector
 from artiaug.deform.fit import FlipCheck, triangle_quality
 from artiaug.errors import ArtiaugError
-from artiaug.fidelity import joint_gaps, part_distortion
+from artiaug.fidelity import FormLimits, joint_gaps, part_distortion
 from artiaug.io.dataset import load_object
 from artiaug.io.export import write_asset
 from artiaug.io.pieces import read_object_pieces
@@ -293,6 +293,19 @@ CORRECTABLE = frozenset({"sweep", "rest", "dynamics"})
 """Checks whose failure correction and trimming address (parts passing through each other)."""
 
 
+def trimmed_layout(lay: Layout, thickness: float, config: ValidateConfig) -> tuple[Layout, StartDepths]:
+    """``lay`` with its joint limits trimmed to where its own contact begins (where the data itself
+    collides), and the starting-pose contacts of its in-memory model with those limits."""
+    zero = [np.zeros_like(pp.points) for pp in lay.parts]
+    asset, pieces = compose(lay, zero, thickness)
+    memory = start_depths(piece_model(asset, pieces, lay.piece_link).model, config)
+    limits = trim_limits(asset, pieces, lay.piece_link, config, memory)
+    if not limits:
+        return lay, memory
+    lay = replace(lay, asset=lay.asset.with_limits(limits))
+    return lay, start_depths(piece_model(asset.with_limits(limits), pieces, lay.piece_link).model, config)
+
+
 def prepare_reference(work: Path, lay: Layout, thickness: float, config: ValidateConfig
                       ) -> tuple[Layout, StartDepths, StartDepths]:
     """The reference as samples are made from it: its joint limits trimmed to where its own contact
@@ -305,12 +318,8 @@ def prepare_reference(work: Path, lay: Layout, thickness: float, config: Validat
     """
     zero = [np.zeros_like(pp.points) for pp in lay.parts]
     untrimmed, pieces = compose(lay, zero, thickness)
-    memory = start_depths(piece_model(untrimmed, pieces, lay.piece_link).model, config)
-    limits = trim_limits(untrimmed, pieces, lay.piece_link, config, memory)
-    asset = untrimmed.with_limits(limits)
-    if limits:
-        lay = replace(lay, asset=lay.asset.with_limits(limits))
-        memory = start_depths(piece_model(asset, pieces, lay.piece_link).model, config)
+    lay, memory = trimmed_layout(lay, thickness, config)
+    asset = untrimmed.with_limits({j.name: (j.lower, j.upper) for j in lay.asset.joints})
     folder = Path(work) / REFERENCE_DIR / lay.asset.object_id
     sim = make_sim_ready(asset, SimReadyConfig(), collisions=_pieces_by_link(asset, pieces, lay.piece_link))
     write_asset(sim, folder, force=True, provenance={"stage": "reference", "object_id": lay.asset.object_id,
@@ -338,14 +347,15 @@ def _chamfer(a: Asset, b: Asset, count: int = 2048) -> float:
 @dataclass
 class ReferenceState:
     """What sampling one reference needs: its layout (limits trimmed), generator, piece thickness
-    (metres), starting-pose contacts (of its exported folder and of its in-memory model) and
-    correction, built on first use."""
+    (metres), starting-pose contacts (of its exported folder and of its in-memory model), the form
+    limits its samples are held to (``None``: none) and correction, built on first use."""
 
     lay: Layout
     gen: Generator
     thickness: float
     starts: StartDepths
     memory: StartDepths
+    form: FormLimits | None = None
     corrector: Corrector | None = None
 
     def correct(self, settings: Settings) -> Corrector:
@@ -365,7 +375,9 @@ def attempt(ref: ReferenceState, index: int, name: str, out: Path, settings: Set
     range to where contact begins if each keeps at least ``settings.min_kept`` of the reference's,
     (4) correct once more, to a deeper margin, a sample whose only failure left is a part that jams in
     the driven dynamics, (5) settle a part that rests at its stop deeper in contact than the
-    reference's to where that contact ends; place it in ``out`` or ``out/rejected``."""
+    reference's to where that contact ends; (6) reject a passing sample whose parts left the range of
+    forms of the shots (``ref.form``; its first try counts as failed where the draw already had); place
+    it in ``out`` or ``out/rejected``."""
     lay, gen, mode = ref.lay, ref.gen, ref.gen.mode
     start = time.perf_counter()
     rng = seeded_rng(settings.seed, mode, lay.asset.object_id, index)
@@ -373,6 +385,11 @@ def attempt(ref: ReferenceState, index: int, name: str, out: Path, settings: Set
     label = f"{lay.asset.name}_{index:03d}"
     asset, pieces = compose(lay, drawn.displacements, ref.thickness, name=label, limits=drawn.limits,
                             unturn=settings.unturn)
+
+    def misshapen(sample: Asset) -> list[str]:
+        return ref.form.beyond(part_distortion(lay.asset, sample), joint_gaps(lay.asset, sample)) if ref.form else []
+
+    drawn_misshapen = misshapen(asset)
     asset.meta = {**lay.asset.meta, "anno_id": name}
     composed = time.perf_counter() - start
     provenance = {"stage": "sample", "mode": mode, "reference": lay.asset.object_id, "index": index,
@@ -467,10 +484,13 @@ def attempt(ref: ReferenceState, index: int, name: str, out: Path, settings: Set
             before, asset, pieces = asset, settled_asset, settled_pieces
             _add_trims(trimmed, {n: {**r, "rest_moved": settled[n]} for n, r in trim_record(before, asset).items()})
             outcome = again()
+    beyond = misshapen(asset) if outcome.passed else []
+    if beyond:  # no correction restores a part's form: a new code is the answer
+        outcome = replace(outcome, passed=False, reason="form: " + "; ".join(beyond), failed=["form"])
     final = place(out, name, staged, outcome)
     apd = outcome.report.apd if outcome.report is not None else float("nan")
     limits = {j.name: (j.lower, j.upper) for j in asset.joints if j.limited and j.name in own}
-    return SampleRecord(name, lay.asset.object_id, mode, index, outcome.passed, first.passed,
+    return SampleRecord(name, lay.asset.object_id, mode, index, outcome.passed, first.passed and not drawn_misshapen,
                         "" if outcome.passed else outcome.reason, outcome.failed, first.failed, redraws, shrink,
                         bool(correction), correction, {n: r["given_up"] for n, r in trimmed.items()},
                         range_kept(lay.asset, limits), apd, composed,
@@ -501,7 +521,14 @@ def reference_state(work: Path, ref_id: str, folder: Path, mode: str, settings: 
     reference = read_reference(work, ref_id) if mode != "scaling" else None
     thickness = piece_thickness(settings, lay.asset)
     lay, starts, memory = prepare_reference(work, lay, thickness, settings.validate)
-    return ReferenceState(lay, Generator.build(lay, reference, mode, settings), thickness, starts, memory)
+    gen = Generator.build(lay, reference, mode, settings)
+    form = None
+    if reference is not None and settings.form:
+        assert gen.field is not None  # every mode with a reference has a piece field
+        shots = [compose(lay, gen.field.displacements(reference.offsets(y)), thickness, unturn=settings.unturn)[0]
+                 for member, y in zip(reference.members, reference.y, strict=True) if member != ref_id]
+        form = FormLimits.of(lay.asset, shots, settings.validate.tolerance)
+    return ReferenceState(lay, gen, thickness, starts, memory, form)
 
 
 def piece_thickness(settings: Settings, reference: Asset) -> float:

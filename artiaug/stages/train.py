@@ -3,9 +3,10 @@
 ``pretrain`` trains the basis network from scratch on the procedural transfer
 corpus (and, given a dataset, on corresponding pieces of its categories);
 ``fine_tune`` fine-tunes the shipped (or given) weights on the pieces of one
-category's work folder, and ``train_shots`` does so for a training split
-unless its checkpoint is current. Each writes the checkpoint and a JSON record
-of the command, corpus, seed and losses beside it.
+category's work folder, with the physics term L_phy where ``[train] physics``
+weighs it (:class:`TransferPhysics`), and ``train_shots`` does so for a
+training split unless its checkpoint is current. Each writes the checkpoint and
+a JSON record of the command, corpus, seed and losses beside it.
 """
 
 from __future__ import annotations
@@ -14,22 +15,34 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 
+from artiaug.compose import piece_field
 from artiaug.decompose.correspond import too_few
+from artiaug.deform.cage import fit_cage
 from artiaug.deform.corpus import make_corpus
-from artiaug.deform.network import BasisNetwork, NetworkConfig, load_checkpoint, save_checkpoint, select_device
+from artiaug.deform.network import (
+    BasisNetwork,
+    NetworkConfig,
+    load_checkpoint,
+    normalise,
+    save_checkpoint,
+    select_device,
+)
 from artiaug.deform.train import TrainConfig, mean_fit, prepare_pairs, train
 from artiaug.io.pieces import read_correspondence, read_object_pieces
 from artiaug.io.workfolder import DECOMPOSE_FILE, MODEL_FILE, TRAIN_FILE, current, digest, read_json, write_json
-from artiaug.settings import Settings, TrainSettings
+from artiaug.physics import ShotPhysics
+from artiaug.settings import Settings, TrainSettings, load_settings
 from artiaug.simready import Hull
 from artiaug.stages import Stages, quiet, seeded_rng
 from artiaug.stages.decompose import decompose
-from artiaug.stages.ingest import IngestSummary, ingest
+from artiaug.stages.ingest import IngestSummary, ingest, read_ingest
+from artiaug.stages.sample import piece_thickness, reference_layout, trimmed_layout
 
 PRETRAINED = Path(__file__).parent.parent / "deform" / "weights" / "pretrained.pt"
 
@@ -39,18 +52,36 @@ EpochProgress = Callable[[int, float], None]
 
 Pairs = list[tuple[Hull, np.ndarray]]
 
+T = TypeVar("T")
 
-def category_pairs(work: Path, members: list[str] | None = None) -> Pairs:
-    """Every (reference piece, counterpart points) of a decomposed work folder, metres.
 
-    Counterparts are put in the reference's handedness. ``members`` restricts
-    both ends of each pair to those objects (a training split).
+@dataclass(frozen=True)
+class CategoryPair:
+    """A piece of a reference object and its counterpart in another object.
+
+    Attributes:
+        hull: the reference's piece, metres; ``target`` (N, 3) the counterpart's points, metres,
+            in the reference's handedness.
+        reference, other: the two objects; ``piece`` the piece's index in the reference.
+    """
+
+    hull: Hull
+    target: np.ndarray
+    reference: str
+    other: str
+    piece: int
+
+
+def category_pairs(work: Path, members: list[str] | None = None) -> list[CategoryPair]:
+    """Every (reference piece, counterpart points) of a decomposed work folder.
+
+    ``members`` restricts both ends of each pair to those objects (a training split).
     """
     work = Path(work)
     decomposed = read_json(work / DECOMPOSE_FILE)
     chosen = set(members) if members is not None else None
     items: dict[str, object] = {}
-    pairs: Pairs = []
+    pairs: list[CategoryPair] = []
     for t in decomposed["transfers"]:
         ref, other = t["reference"], t["other"]
         if chosen is not None and not (ref in chosen and other in chosen):
@@ -64,8 +95,58 @@ def category_pairs(work: Path, members: list[str] | None = None) -> Pairs:
             target = corr.counterpart(samples, m)
             if too_few(target, ref, other, int(piece_index), "left out of training"):
                 continue
-            pairs.append((items[ref].pieces[int(piece_index)], target))
+            pairs.append(CategoryPair(items[ref].pieces[int(piece_index)], target, ref, other, int(piece_index)))
     return pairs
+
+
+@dataclass
+class TransferPhysics:
+    """L_phy of a category's training pairs (:data:`~artiaug.deform.train.Physics`): the pairs of
+    each transfer (a shot towards another shot) deform that shot's pieces by their coefficients, the
+    shot's other pieces stay, and the term is the mean over the transfers of the composed shape's
+    penetration (:meth:`~artiaug.physics.ShotPhysics.energy`).
+
+    Attributes:
+        shots: per shot, its physics; ``scales`` its pieces' (M,) scales, metres.
+        transfers: per (shot, other shot), the (pair index, piece index) of its pairs.
+    """
+
+    shots: dict[str, ShotPhysics]
+    scales: dict[str, np.ndarray]
+    transfers: dict[tuple[str, str], list[tuple[int, int]]]
+
+    @classmethod
+    def of(cls, work: Path, pairs: list[CategoryPair], settings: Settings) -> TransferPhysics:
+        """The physics of ``pairs`` of the work folder's objects, composed and swept as ``settings`` sample."""
+        folders = read_ingest(work).folders
+        transfers: dict[tuple[str, str], list[tuple[int, int]]] = {}
+        for i, pair in enumerate(pairs):
+            transfers.setdefault((pair.reference, pair.other), []).append((i, pair.piece))
+        shots, scales = {}, {}
+        for shot in sorted({r for r, _ in transfers}):
+            lay = reference_layout(work, shot, folders[shot], settings.axis_span)
+            thickness = piece_thickness(settings, lay.asset)
+            lay, _ = trimmed_layout(lay, thickness, settings.validate)
+            frames = [normalise(h.vertices) for h in lay.pieces]
+            cages = [fit_cage(Hull(f.to_unit(h.vertices), h.faces)) for f, h in zip(frames, lay.pieces, strict=True)]
+            field = piece_field(lay, np.stack([f.to_metres(c.vertices) for f, c in zip(frames, cages, strict=True)]),
+                                cages[0].faces, settings.blend, settings.hinge)
+            shots[shot] = ShotPhysics.build(lay, field, thickness, settings.validate, settings.unturn)
+            scales[shot] = np.array([f.scale for f in frames])
+        return cls(shots, scales, transfers)
+
+    def __call__(self, bases: np.ndarray, z: np.ndarray) -> tuple[float, np.ndarray]:
+        value, grad = 0.0, np.zeros((len(z), *bases.shape[2:]))
+        for (shot, _), members in self.transfers.items():
+            physics, scales = self.shots[shot], self.scales[shot]
+            offsets = np.zeros((len(scales), *bases.shape[2:]))
+            for i, m in members:
+                offsets[m] = scales[m] * np.einsum("k,kvd->vd", z[i], bases[i])
+            v, g = physics.energy(offsets)
+            value += v / len(self.transfers)
+            for i, m in members:
+                grad[i] = g[m] * scales[m] / len(self.transfers)
+        return value, grad
 
 
 def _record(kind: str, config: TrainConfig, network: BasisNetwork, history, extra: dict) -> dict:
@@ -88,7 +169,7 @@ def dataset_pairs(data: Path, categories: list[str], per_category: int, seed: in
             decompose(work)
             found = category_pairs(work)
             pick = rng.permutation(len(found))[:per_category]
-            pairs.extend(found[i] for i in pick)
+            pairs.extend((found[i].hull, found[i].target) for i in pick)
             counts[category] = len(pick)
     return pairs, counts
 
@@ -118,34 +199,42 @@ def pretrain(out: Path, *, pairs: int = 400, data: Path | None = None, categorie
     return record
 
 
-def subsample(pairs: Pairs, limit: int, seed: int) -> Pairs:
+def subsample(pairs: list[T], limit: int, seed: int) -> list[T]:
     """At most ``limit`` of ``pairs``, drawn from ``seed`` (all of them when there are fewer)."""
     if len(pairs) <= limit:
         return pairs
     return [pairs[i] for i in sorted(seeded_rng(seed).permutation(len(pairs))[:limit])]
 
 
-FINE_TUNE = TrainConfig(epochs=TrainSettings.epochs, lr=TrainSettings.lr, freeze_encoder=TrainSettings.freeze_encoder)
+FINE_TUNE = TrainConfig(epochs=TrainSettings.epochs, lr=TrainSettings.lr, freeze_encoder=TrainSettings.freeze_encoder,
+                        physics=TrainSettings.physics)
 
 
 def fine_tune(work: Path, *, weights: Path | None = None, members: list[str] | None = None,
               config: TrainConfig = FINE_TUNE, max_pairs: int = TrainSettings.max_pairs, device: str = "auto",
-              out: Path | None = None, progress: EpochProgress | None = None, provenance: dict | None = None) -> dict:
+              out: Path | None = None, progress: EpochProgress | None = None, provenance: dict | None = None,
+              settings: Settings | None = None) -> dict:
     """Fine-tune ``weights`` (default: the shipped pre-trained ones) on a work folder's pairs.
 
     At most ``max_pairs`` (piece, counterpart) pairs are used, drawn from
-    ``config.seed``, which bounds the time on a laptop CPU. Writes ``bases.pt``
-    and ``train.json`` in the work folder (or ``out``); ``provenance`` joins the record.
+    ``config.seed``, which bounds the time on a laptop CPU. With ``config.physics``
+    above 0, L_phy joins the loss, its transfers composed and swept as ``settings``
+    (the category's) sample. Writes ``bases.pt`` and ``train.json`` in the work folder
+    (or ``out``); ``provenance`` joins the record.
     """
     dev = select_device(device)
     network, source = load_checkpoint(weights or PRETRAINED, dev)
-    prepared = prepare_pairs(subsample(category_pairs(work, members), max_pairs, config.seed),
-                             network.config.points, config.seed)
+    chosen = subsample(category_pairs(work, members), max_pairs, config.seed)
+    prepared = prepare_pairs([(p.hull, p.target) for p in chosen], network.config.points, config.seed)
+    physics = None
+    if config.physics > 0:
+        physics = TransferPhysics.of(work, chosen, settings or load_settings(read_ingest(work).category))
     before = mean_fit(network, prepared, dev, config)
-    history = train(network, prepared, config, dev, progress)
+    history = train(network, prepared, config, dev, progress, physics)
     record = _record("train", config, network, history,
                      {"weights": str(weights or PRETRAINED), "pretrained_record": source.get("corpus"),
                       "pairs": len(prepared), "members": members, "fit_before": before,
+                      "epoch_physics": history.physics,
                       "fit_after": mean_fit(network, prepared, dev, config), **(provenance or {})})
     out = Path(out) if out else Path(work) / MODEL_FILE
     save_checkpoint(out, network.cpu(), record)
@@ -164,10 +253,10 @@ def train_shots(work: Path, shots: list[str], settings: Settings, device: str = 
     if current(work / TRAIN_FILE, fingerprint, [work / MODEL_FILE]) is not None:
         return None
     config = replace(FINE_TUNE, epochs=settings.train.epochs, lr=settings.train.lr, seed=settings.seed,
-                     freeze_encoder=settings.train.freeze_encoder)
+                     freeze_encoder=settings.train.freeze_encoder, physics=settings.train.physics)
     return fine_tune(work, members=shots, config=config, max_pairs=settings.train.max_pairs, device=device,
                      progress=progress, provenance={"fingerprint": fingerprint, "decompose": decomposed,
-                                                    "settings": asdict(settings.train)})
+                                                    "settings": asdict(settings.train)}, settings=settings)
 
 
 def fit_shots(work: Path, ingested: IngestSummary, shots: list[str], settings: Settings, device: str = "auto",

@@ -325,6 +325,23 @@ def excesses(model, config: ValidateConfig, reference: StartDepths | None = None
     return found
 
 
+def sweep_states(model, config: ValidateConfig) -> int:
+    """How many states :func:`excesses` sweeps (every joint, context and step), starting poses left out."""
+    joints = movable_joints(model)
+    return sum(len(_contexts(joints, j, config)) for j in joints) * config.steps
+
+
+def deepest_by_state(found: list[Excess]) -> list[Excess]:
+    """The deepest of ``found`` in each state (each swept joint, context and value; a starting
+    pose apart from the sweep state at the same value)."""
+    deepest: dict[tuple[str, str, float, bool], Excess] = {}
+    for e in found:
+        key = (e.joint, e.context, e.value, e.start)
+        if key not in deepest or e.new > deepest[key].new:
+            deepest[key] = e
+    return list(deepest.values())
+
+
 def sweep(model, config: ValidateConfig, report: AssetReport, reference: StartDepths | None = None) -> None:
     """Sweep every movable joint in every context; record rest contacts, the worst and failing pairs.
 
@@ -356,13 +373,9 @@ def sweep(model, config: ValidateConfig, report: AssetReport, reference: StartDe
         key = f"{body(a)}|{body(b)}"
         report.rest_contacts[key] = max(report.rest_contacts.get(key, 0.0), c.depth / diagonal)
     found = excesses(model, config, reference)
-    states = sum(len(_contexts(joints, j, config)) for j in joints) * config.steps
-    deepest: dict[tuple[str, str, float], float] = {}
-    for e in found:
-        if not e.start:
-            key = (e.joint, e.context, e.value)
-            deepest[key] = max(deepest.get(key, 0.0), e.new)
-    report.apd = sum(deepest.values()) / max(states, 1) / diagonal if diagonal > 0 else 0.0
+    states = sweep_states(model, config)
+    deepest = sum(e.new for e in deepest_by_state(found) if not e.start)
+    report.apd = deepest / max(states, 1) / diagonal if diagonal > 0 else 0.0
     worst: dict[tuple[int, int], Penetration] = {}
     starts: dict[tuple[int, int], Penetration] = {}
     overall: Penetration | None = None
