@@ -35,40 +35,46 @@ bench: venv
 	$(BIN)/python benchmarks/bench_augment.py --data $(SHARED) --out benchmarks/results/augment.json
 	$(BIN)/python benchmarks/bench_originals.py --data $(SHARED) --out benchmarks/results/originals.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --seed 1 --out benchmarks/results/correct.json
-	# the choices, made at seed 0 before the form check (so it is off here): the hinge radius and the aim (before
-	# the probe and the axis), the probe, the axis, turning children back to their rest angle, pulling the correction
-	# towards the draw
+	# the form check, on (it is off by default)
+	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --seed 1 --categories Scissors,Laptop,Bucket --demo "" \
+	  --set form=1 --work work/bench-form --out benchmarks/results/form-1.json
+	$(BIN)/python benchmarks/figure_form.py work/bench-form/Bucket/ours --references work/bench-form/Bucket/work/references \
+	  --size 260 --out docs/images/form-bucket.png
+	$(BIN)/python benchmarks/figure_form.py work/bench-form/Laptop/ours --references work/bench-form/Laptop/work/references \
+	  --size 200 --out docs/images/form-laptop.png
+	# the choices, made at seed 0: the hinge radius and the aim (before the probe and the axis), the probe, the axis,
+	# turning children back to their rest angle, pulling the correction towards the draw
 	for h in 0 0.02 0.05; do \
 	  $(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --categories Scissors,Laptop,Bucket --demo "" \
-	    --methods ours --seed 0 --set form=0 --set hinge=$$h --set correct.probe=0 --set axis_span=0 --set unturn=0 \
+	    --methods ours --seed 0 --set hinge=$$h --set correct.probe=0 --set axis_span=0 --set unturn=0 \
 	    --set correct.anchor=0 --set correct.damping=0.001 --work work/bench-hinge \
 	    --out benchmarks/results/hinge-$$h.json; \
 	done
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --categories Scissors,Laptop,Bucket --demo "" \
-	  --methods ours --seed 0 --set form=0 --set correct.aim=1.0 --set correct.probe=0 --set axis_span=0 --set unturn=0 \
+	  --methods ours --seed 0 --set correct.aim=1.0 --set correct.probe=0 --set axis_span=0 --set unturn=0 \
 	  --set correct.anchor=0 --set correct.damping=0.001 --work work/bench-hinge \
 	  --out benchmarks/results/aim-1.0.json
-	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --set form=0 --set correct.probe=0 \
+	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --set correct.probe=0 \
 	  --set axis_span=0 --set unturn=0 --set correct.anchor=0 --set correct.damping=0.001 --work work/bench-hinge \
 	  --out benchmarks/results/probe-0.json
-	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --set form=0 --set axis_span=0 \
+	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --set axis_span=0 \
 	  --set unturn=0 --set correct.anchor=0 --set correct.damping=0.001 --work work/bench-hinge \
 	  --out benchmarks/results/axis-0.json
-	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --set form=0 --set unturn=0 \
+	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --set unturn=0 \
 	  --set correct.anchor=0 --set correct.damping=0.001 --work work/bench-hinge --out benchmarks/results/unturn-0.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --categories Scissors,Laptop,Bucket --demo "" \
-	  --methods ours --seed 0 --set form=0 --set correct.anchor=0 --set correct.damping=0.001 --work work/bench-hinge \
+	  --methods ours --seed 0 --set correct.anchor=0 --set correct.damping=0.001 --work work/bench-hinge \
 	  --out benchmarks/results/anchor-0.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --categories Scissors,Laptop,Bucket --demo "" \
-	  --methods ours --seed 0 --set form=0 --set correct.margin=0.25 --set correct.anchor=0 --set correct.damping=0.001 \
+	  --methods ours --seed 0 --set correct.margin=0.25 --set correct.anchor=0 --set correct.damping=0.001 \
 	  --work work/bench-hinge \
 	  --out benchmarks/results/margin-0.25.json
-	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --set form=0 --work work/bench-hinge \
+	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --work work/bench-hinge \
 	  --out benchmarks/results/correct-seed0.json
 	# the physics term in fine-tuning (L_phy), at seed 0 with the paper's weight and ten times it: kept off
 	for w in 1 10; do \
 	  $(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --categories Scissors,Laptop,Bucket --demo "" \
-	    --methods ours --seed 0 --set form=0 --set train.physics=$$w --work work/bench-physics \
+	    --methods ours --seed 0 --set train.physics=$$w --work work/bench-physics \
 	    --out benchmarks/results/physics-$$w.json; \
 	done
 	$(BIN)/python benchmarks/bench_appearance.py --data $(SHARED) --out benchmarks/results/appearance.json
@@ -79,6 +85,7 @@ bench: venv
 	$(BIN)/python benchmarks/bench_gradients.py --data $(SHARED) --work work/bench-hinge \
 	  --out benchmarks/results/gradients.json
 	$(BIN)/python benchmarks/bench_augment.py --data $(SHARED) --category Bucket --out benchmarks/results/augment-Bucket.json
+	$(BIN)/python benchmarks/bench_augment.py --data $(SHARED) --category Laptop --out benchmarks/results/augment-Laptop.json
 	for c in Laptop Bucket; do \
 	  $(BIN)/artiaug evaluate $(SHARED) --category $$c --per-shape 40 --out work/evaluate/$$c --work work/evaluate/work-$$c && \
 	  cp work/evaluate/$$c/evaluation.json benchmarks/results/evaluate-$$c.json && \

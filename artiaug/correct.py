@@ -59,7 +59,7 @@ from artiaug.compose import Layout, attach, compose
 from artiaug.errors import ArtiaugError
 from artiaug.validate import ValidateConfig
 from artiaug.validate.memory import PieceModel, piece_model
-from artiaug.validate.run import Excess, StartDepths, excesses, start_depths
+from artiaug.validate.run import Excess, StartDepths, StateKey, excesses, excesses_until, start_depths
 
 AT_MARGIN = 0.1
 """With ``anchor``, a contact within this share of the margin beyond it counts as at the margin: the
@@ -219,6 +219,19 @@ class Kinematics:
         return self.origins[p] + theta @ self.origin_responses[p]
 
 
+def _reaches(ceiling: float, target: float) -> Callable[[list[Excess]], bool]:
+    """A stop for :func:`~artiaug.validate.run.excesses_until`: True once the energy of the states seen,
+    the sum of squared excesses beyond ``target`` metres, reaches ``ceiling``."""
+    spent = 0.0
+
+    def stop(state: list[Excess]) -> bool:
+        nonlocal spent
+        spent += sum((e.new - target) ** 2 for e in state)
+        return spent >= ceiling
+
+    return stop
+
+
 def part_bodies(pm: PieceModel, lay: Layout) -> list[int]:
     """The MuJoCo body of each part of ``lay``: the world body for the root, else the body named after its top."""
     return [0 if pp.part.joint is None else int(pm.model.body(pp.part.top).id) for pp in lay.parts]
@@ -330,24 +343,34 @@ class Corrector:
         return cls(lay, field, Kinematics.of(lay, field, params), validate, thickness,
                    config or CorrectConfig(), reference, admissible or (lambda theta: True), unturn)
 
-    def _evaluate(self, theta: np.ndarray, limits: dict[str, tuple[float, float]], target: float
-                  ) -> tuple[PieceModel, list[Excess], float]:
+    def _evaluate(self, theta: np.ndarray, limits: dict[str, tuple[float, float]], target: float,
+                  stop: Callable[[list[Excess]], bool] | None = None, first: frozenset[StateKey] = frozenset()
+                  ) -> tuple[PieceModel, list[Excess] | None, float]:
+        """The model of ``theta``, its excesses and energy; given ``stop`` (see
+        :func:`~artiaug.validate.run.excesses_until`, ``first`` the states to measure first), the
+        excesses are ``None`` and the energy infinite where the sweep stopped."""
         asset, pieces = compose(self.lay, self.displace(theta), self.thickness, limits=limits, visuals=False,
                                 unturn=self.unturn)
         pm = piece_model(asset, pieces, self.lay.piece_link)
-        near = AT_MARGIN if self.config.anchor else 0.0
-        found = excesses(pm.model, self.validate, self.reference, margin=target * (1.0 + near))
+        margin = target * (1.0 + (AT_MARGIN if self.config.anchor else 0.0))
+        found = (excesses(pm.model, self.validate, self.reference, margin=margin) if stop is None
+                 else excesses_until(pm.model, self.validate, self.reference, margin, stop, first))
+        if found is None:
+            return pm, None, float("inf")
         return pm, found, float(sum((e.new - target) ** 2 for e in found))
 
-    def _line_search(self, theta: np.ndarray, step: np.ndarray, energy: float,
+    def _line_search(self, theta: np.ndarray, step: np.ndarray, energy: float, found: list[Excess],
                      limits: dict[str, tuple[float, float]], target: float, halvings: int = 6
                      ) -> tuple[np.ndarray, PieceModel, list[Excess], float] | None:
-        """θ + ``step``, halved until the energy falls below ``energy`` and the family admits it (its
-        own check, dearer, last): the new θ, its model, excesses and energy; None if no halving does."""
+        """θ + ``step``, halved until the energy falls below ``energy`` (that of θ, whose excesses are
+        ``found``) and the family admits it (its own check, dearer, last): the new θ, its model,
+        excesses and energy; None if no halving does. A trial's sweep stops as soon as its energy
+        reaches ``energy``, measuring first the states where θ's excesses are."""
+        first = frozenset((e.joint, e.context, e.value) for e in found if not e.start)
         for _ in range(halvings):
             trial = theta + step
-            t_pm, t_found, t_energy = self._evaluate(trial, limits, target)
-            if t_energy < energy and self.admissible(trial):
+            t_pm, t_found, t_energy = self._evaluate(trial, limits, target, _reaches(energy, target), first)
+            if t_found is not None and t_energy < energy and self.admissible(trial):
                 return trial, t_pm, t_found, t_energy
             step = step / 2
         return None
@@ -393,10 +416,10 @@ class Corrector:
             mu = self.config.damping * max(float((grads**2).sum()) / max(grads.shape[1], 1), 1e-30)
             rhs = grads.T @ residual + (mu * self.kinematics.metric @ (theta - drawn) if self.config.anchor else 0.0)
             step = -np.linalg.solve(grads.T @ grads + mu * self.kinematics.metric, rhs)
-            taken = self._line_search(theta, step, energy, limits, target)
+            taken = self._line_search(theta, step, energy, found, limits, target)
             if taken is None and self.config.probe > 0:
                 taken = self._line_search(theta, self._probe_step(theta, energy, limits, target),
-                                          energy, limits, target, halvings=8)
+                                          energy, found, limits, target, halvings=8)
             if taken is None:
                 break
             theta, pm, found, energy = taken
@@ -418,12 +441,14 @@ class Corrector:
             floor = self.own_excess[key]  # the reference's own, below the tolerance
             floor = max(target, 0.5 * (floor + tolerance)) if floor < tolerance else target
             lo, hi = 0.0, 1.0  # bisection below min_share is not needed: such a share is not taken
+            first = frozenset((e.joint, e.context, e.value) for e in found if not e.start)
             for _ in range(self.config.retreat):
                 if hi <= self.config.min_share:
                     break
                 mid = 0.5 * (lo + hi)
-                t_pm, t_found, t_energy = self._evaluate(mid * theta, blend(mid), target)
-                if max((e.new for e in t_found), default=0.0) <= floor and self.admissible(mid * theta):
+                t_pm, t_found, t_energy = self._evaluate(mid * theta, blend(mid), target,
+                                                         lambda state: any(e.new > floor for e in state), first)
+                if t_found is not None and self.admissible(mid * theta):
                     lo = mid
                     best = (t_pm, t_found, t_energy)
                 else:

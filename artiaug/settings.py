@@ -85,7 +85,9 @@ class Settings:
         min_kept: see ``trim``.
         form: reject a sample whose moving part is more distorted, or farther from its joint, than
             every reconstruction of the shots from its reference (:class:`artiaug.fidelity.FormLimits`);
-            random scaling, which has no reconstructions, is not held to it.
+            random scaling, which has no reconstructions, is not held to it. Off by default: on
+            near-flat parts (laptop lids) the shots' reconstructions are so nearly affine that it
+            rejects shapes no one would (see docs/experiments.md).
         source: the settings file read, ``None`` for defaults.
     """
 
@@ -103,7 +105,7 @@ class Settings:
     attempts: int = 4
     trim: bool = True
     min_kept: float = 0.5
-    form: bool = True
+    form: bool = False
     decompose: DecomposeConfig = field(default_factory=DecomposeConfig)
     train: TrainSettings = field(default_factory=TrainSettings)
     sync: SyncConfig = field(default_factory=SyncConfig)

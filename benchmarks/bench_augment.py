@@ -18,6 +18,7 @@ import importlib.util
 import json
 import os
 import resource
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -42,6 +43,7 @@ def _quantiles(values: list[float]) -> dict[str, float]:
 def main() -> None:
     cli = parser(__doc__)
     cli.add_argument("--category", default="Scissors")
+    cli.add_argument("--sheets", type=Path, help="copy the run's contact sheets into this folder")
     args = cli.parse_args()
     settings = load_settings(args.category)
     with tempfile.TemporaryDirectory(prefix="artiaug-bench-") as tmp:
@@ -52,6 +54,10 @@ def main() -> None:
         total = time.perf_counter() - start
         samples = json.loads((Path(tmp) / "out" / "report.json").read_text())["samples"]
         textured = sum(any((Path(s["path"]) / "images").glob("*")) for s in samples if s["passed"])
+        if args.sheets:
+            args.sheets.mkdir(parents=True, exist_ok=True)
+            for sheet in summary.sheets:
+                shutil.copy(sheet, args.sheets / f"{args.category.lower()}-{Path(sheet).name}")
         peak = peak_rss_mb(), peak_rss_mb(resource.RUSAGE_CHILDREN)
         sapien: dict | str = "not installed"
         if importlib.util.find_spec("sapien") is not None:

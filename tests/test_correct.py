@@ -11,7 +11,7 @@ from artiaug.correct import CollisionField, CorrectConfig, Corrector, Kinematics
 from artiaug.io.dataset import load_object
 from artiaug.validate import ValidateConfig
 from artiaug.validate.memory import piece_model
-from artiaug.validate.run import excesses, geom_contacts
+from artiaug.validate.run import excesses, excesses_until, geom_contacts
 from tests.conftest import HINGE_URDF, one_piece_per_visual, write_hinge
 
 CONFIG = ValidateConfig(pybullet=False)
@@ -160,3 +160,25 @@ def test_the_collision_field_moves_the_pieces_and_joints_exactly_as_the_whole_fi
     for ja, jb in zip(whole.joints, fast.joints, strict=True):
         assert np.allclose(ja.origin, jb.origin, atol=1e-12) and (ja.lower, ja.upper) == (jb.lower, jb.upper)
     assert any(np.abs(d).max() > 0 for d in displace(theta))  # the family does move them
+
+
+def test_a_sweep_that_may_stop_finds_the_same_excesses_or_stops(post):
+    """:func:`excesses_until` gives :func:`excesses`' list, in its order, whatever states it measures first,
+    and stops where its caller no longer needs the rest."""
+    lay, displace, params = post
+    pm = _model(lay, displace, np.zeros(params))
+    found = excesses(pm.model, CONFIG)
+    assert found
+    deep = frozenset((e.joint, e.context, e.value) for e in found[-2:])
+    for first in (frozenset(), deep):
+        again = excesses_until(pm.model, CONFIG, None, 0.0, lambda state: False, first)
+        assert [(e.joint, e.value, e.contact.geoms, e.contact.depth) for e in again] == [
+            (e.joint, e.value, e.contact.geoms, e.contact.depth) for e in found]
+    seen = []
+
+    def after_one(state: list) -> bool:
+        seen.append(len(state))
+        return bool(state)
+
+    assert excesses_until(pm.model, CONFIG, None, 0.0, after_one, deep) is None
+    assert seen[-1] > 0 and len(seen) < CONFIG.steps  # the deep states came first, and the sweep stopped there

@@ -7,7 +7,7 @@ load. Simulators are imported by this package alone (this module, :mod:`artiaug.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Collection, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -299,30 +299,65 @@ def excesses(model, config: ValidateConfig, reference: StartDepths | None = None
     depth of the same pair in the same starting pose. Without ``sweeps``, only the
     starting poses are measured.
     """
+    return [e for _, found in sorted(_by_state(model, config, reference, margin, sweeps), key=lambda s: s[0])
+            for e in found]
+
+
+StateKey = tuple[str, str, float]
+"""A sweep state: (swept joint, context label, the joint's value)."""
+
+
+def excesses_until(model, config: ValidateConfig, reference: StartDepths | None, margin: float,
+                   stop: Callable[[list[Excess]], bool], first: Collection[StateKey] = ()) -> list[Excess] | None:
+    """:func:`excesses` (same excesses, same order), or ``None`` as soon as ``stop``, called with each
+    state's excesses in turn, returns True: a search that only needs to know whether a shape is better
+    than another stops measuring the worse one there. The starting poses come first, then the
+    states in ``first`` (where the other shape was deepest, so the stop comes early), then the rest."""
+    chunks = []
+    for index, found in _by_state(model, config, reference, margin, True, first):
+        if stop(found):
+            return None
+        chunks.append((index, found))
+    return [e for _, found in sorted(chunks, key=lambda s: s[0]) for e in found]
+
+
+def _by_state(model, config: ValidateConfig, reference: StartDepths | None, margin: float, sweeps: bool,
+              first: Collection[StateKey] = ()) -> Iterator[tuple[int, list[Excess]]]:
+    """(index of the state in :func:`excesses`' order, its excesses) for every starting pose, then every
+    sweep state, those in ``first`` ahead of the others."""
     import mujoco
 
     data = mujoco.MjData(model)
     measure = _measure(config)
-    found: list[Excess] = []
+    later: list[tuple[int, _Joint, str, np.ndarray, _Baseline, float]] = []
+    index = 0
     for j, label, base in _starts(model, movable_joints(model), config):
         contacts = measure(model, data, base)
+        found = []
         if reference is not None:
             theirs = reference.get((j.name, label), {})
             for pair, contact in contacts.items():
                 allowed = theirs.get(pair_key(model, pair), 0.0)
                 if contact.depth > allowed + margin:
                     found.append(Excess(contact, allowed, base, j.name, j.rest, label, start=True))
+        yield index, found
+        index += 1
         if not sweeps:
             continue
         baseline = _Baseline.of(model, contacts)
         for value in j.values(config.steps):
-            q = base.copy()
-            q[j.qpos] = value
-            for pair, contact in measure(model, data, q).items():
-                allowed = baseline.allowance(model, pair)
-                if contact.depth > allowed + margin:
-                    found.append(Excess(contact, allowed, q, j.name, float(value), label))
-    return found
+            later.append((index, j, label, base, baseline, float(value)))
+            index += 1
+    ahead = [s for s in later if (s[1].name, s[2], s[5]) in first]
+    for i, j, label, base, baseline, value in ahead + [s for s in later if (s[1].name, s[2], s[5]) not in first]:
+        q = base.copy()
+        q[j.qpos] = value
+        found = []
+        for pair, contact in measure(model, data, q).items():
+            allowed = baseline.allowance(model, pair)
+            if contact.depth > allowed + margin:
+                found.append(Excess(contact, allowed, q, j.name, value, label))
+        yield i, found
 
 
 def sweep_states(model, config: ValidateConfig) -> int:
