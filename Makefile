@@ -85,7 +85,9 @@ bench: venv
 	$(BIN)/python benchmarks/bench_gradients.py --data $(SHARED) --work work/bench-hinge \
 	  --out benchmarks/results/gradients.json
 	$(BIN)/python benchmarks/bench_augment.py --data $(SHARED) --category Bucket --out benchmarks/results/augment-Bucket.json
-	$(BIN)/python benchmarks/bench_augment.py --data $(SHARED) --category Laptop --out benchmarks/results/augment-Laptop.json
+	$(BIN)/python benchmarks/bench_augment.py --data $(SHARED) --category Laptop --out benchmarks/results/augment-Laptop.json \
+	  --sheets work/bench-sheets
+	cp work/bench-sheets/laptop-10125.png docs/images/laptop-10125-sheet.png
 	for c in Laptop Bucket; do \
 	  $(BIN)/artiaug evaluate $(SHARED) --category $$c --per-shape 40 --out work/evaluate/$$c --work work/evaluate/work-$$c && \
 	  cp work/evaluate/$$c/evaluation.json benchmarks/results/evaluate-$$c.json && \
