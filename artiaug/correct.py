@@ -155,6 +155,37 @@ class CollisionField:
         return out
 
 
+def rest_tree(lay: Layout) -> tuple[list[np.ndarray], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Of ``lay`` undeformed: per piece its (V_m, 3) vertices (object frame, metres), the (M,) part of each
+    piece, the (n_parts,) parent part (-1 for the root), the (n_parts, 3) origin of each part's top frame
+    (zero for the root, whose frame is the object frame) and the (n_parts, 3, 3) rotation of that frame."""
+    n = len(lay.parts)
+    pieces = [np.zeros((0, 3))] * len(lay.pieces)
+    piece_part = np.zeros(len(lay.pieces), dtype=np.int64)
+    parent = np.full(n, -1, dtype=np.int64)
+    origins = np.zeros((n, 3))
+    for p, pp in enumerate(lay.parts):
+        for c in pp.part.children:
+            parent[c] = p
+        for m, rows in pp.piece_rows.items():
+            pieces[m], piece_part[m] = pp.points[rows], p
+        if pp.part.joint is not None:
+            origins[p] = pp.points[pp.origin_rows[pp.part.top]]
+    return pieces, piece_part, parent, origins, np.stack([lay.frames[pp.part.top][:3, :3] for pp in lay.parts])
+
+
+def posed_parts(model, data, qpos: np.ndarray, bodies: list[int], rotations: np.ndarray
+                ) -> tuple[list[np.ndarray], np.ndarray]:
+    """Each part's rotation from rest (3, 3) and its frame origin (3,) in state ``qpos``: the parts' MuJoCo
+    ``bodies`` (:func:`part_bodies`) posed in ``data``, their rest rotations ``rotations`` (n_parts, 3, 3)."""
+    import mujoco
+
+    data.qpos[:] = qpos
+    mujoco.mj_kinematics(model, data)
+    turns = [data.xmat[b].reshape(3, 3) @ r.T for b, r in zip(bodies, rotations, strict=True)]
+    return turns, data.xpos[bodies].copy()
+
+
 @dataclass
 class Kinematics:
     """How the collision pieces and the part frames of a layout move with θ.
@@ -183,23 +214,15 @@ class Kinematics:
     @classmethod
     def of(cls, lay: Layout, displace: Displace, params: int) -> Kinematics:
         """The kinematics of ``lay`` under ``displace``, for ``params`` parameters."""
-        n = len(lay.parts)
         responses = [attach(lay, displace(np.eye(params)[k])) for k in range(params)]
-        pieces, piece_responses = [np.zeros((0, 3))] * len(lay.pieces), [np.zeros((params, 0, 3))] * len(lay.pieces)
-        piece_part = np.zeros(len(lay.pieces), dtype=np.int64)
-        origins, origin_responses = np.zeros((n, 3)), np.zeros((n, params, 3))
-        parent = np.full(n, -1, dtype=np.int64)
-        rotations = np.stack([lay.frames[pp.part.top][:3, :3] for pp in lay.parts])
+        pieces, piece_part, parent, origins, rotations = rest_tree(lay)
+        piece_responses = [np.zeros((params, 0, 3))] * len(lay.pieces)
+        origin_responses = np.zeros((len(lay.parts), params, 3))
         for p, pp in enumerate(lay.parts):
-            for c in pp.part.children:
-                parent[c] = p
             for m, rows in pp.piece_rows.items():
-                pieces[m] = pp.points[rows]
                 piece_responses[m] = np.stack([r[p][rows] for r in responses]) if params else piece_responses[m]
-                piece_part[m] = p
             if pp.part.joint is not None:
                 row = pp.origin_rows[pp.part.top]
-                origins[p] = pp.points[row]
                 origin_responses[p] = [r[p][row] for r in responses]
         flat = np.concatenate([r.reshape(params, -1) for r in piece_responses] + [np.zeros((params, 0))], axis=1)
         gram = flat @ flat.T
@@ -217,6 +240,11 @@ class Kinematics:
 
     def origin(self, p: int, theta: np.ndarray) -> np.ndarray:
         return self.origins[p] + theta @ self.origin_responses[p]
+
+
+def _states(found: list[Excess]) -> frozenset[StateKey]:
+    """The sweep states in which ``found`` has excesses (its starting poses left out)."""
+    return frozenset((e.joint, e.context, e.value) for e in found if not e.start)
 
 
 def _reaches(ceiling: float, target: float) -> Callable[[list[Excess]], bool]:
@@ -254,12 +282,7 @@ def depth_gradients(pm: PieceModel, lay: Layout, kin: Kinematics, theta: np.ndar
     bodies = part_bodies(pm, lay)
     out = np.zeros((len(found), kin.params))
     for i, e in enumerate(found):
-        data.qpos[:] = e.qpos
-        mujoco.mj_kinematics(model, data)
-        turn: dict[int, np.ndarray] = {}
-        for p in range(len(kin.parent)):
-            b = bodies[p]
-            turn[p] = data.xmat[b].reshape(3, 3) @ kin.rotations[p].T
+        turn, at = posed_parts(model, data, e.qpos, bodies, kin.rotations)
         dt: dict[int, np.ndarray] = {0: np.zeros((kin.params, 3))}
         for p in range(1, len(kin.parent)):  # parents come before children
             q = int(kin.parent[p])
@@ -268,7 +291,7 @@ def depth_gradients(pm: PieceModel, lay: Layout, kin: Kinematics, theta: np.ndar
         for side, g in ((1.0, e.contact.geoms[0]), (-1.0, e.contact.geoms[1])):
             m = int(pm.geom_piece[g])
             p = int(kin.piece_part[m])
-            posed = (kin.piece(m, theta) - kin.origin(p, theta)) @ turn[p].T + data.xpos[bodies[p]]
+            posed = (kin.piece(m, theta) - kin.origin(p, theta)) @ turn[p].T + at[p]
             k = int(np.argmax(side * posed @ e.contact.normal))
             jac = (kin.piece_responses[m][:, k] - kin.origin_responses[p]) @ turn[p].T + dt[p]
             grad += side * jac @ e.contact.normal
@@ -366,7 +389,7 @@ class Corrector:
         ``found``) and the family admits it (its own check, dearer, last): the new θ, its model,
         excesses and energy; None if no halving does. A trial's sweep stops as soon as its energy
         reaches ``energy``, measuring first the states where θ's excesses are."""
-        first = frozenset((e.joint, e.context, e.value) for e in found if not e.start)
+        first = _states(found)
         for _ in range(halvings):
             trial = theta + step
             t_pm, t_found, t_energy = self._evaluate(trial, limits, target, _reaches(energy, target), first)
@@ -441,7 +464,7 @@ class Corrector:
             floor = self.own_excess[key]  # the reference's own, below the tolerance
             floor = max(target, 0.5 * (floor + tolerance)) if floor < tolerance else target
             lo, hi = 0.0, 1.0  # bisection below min_share is not needed: such a share is not taken
-            first = frozenset((e.joint, e.context, e.value) for e in found if not e.start)
+            first = _states(found)
             for _ in range(self.config.retreat):
                 if hi <= self.config.min_share:
                     break

@@ -29,8 +29,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from artiaug.compose import Layout, PieceField, attach, compose
-from artiaug.correct import part_bodies
+from artiaug.compose import Layout, PieceField, attach, compose, piece_field
+from artiaug.correct import part_bodies, posed_parts, rest_tree
+from artiaug.deform.fit import caged
 from artiaug.validate import ValidateConfig
 from artiaug.validate.memory import piece_model
 from artiaug.validate.run import Excess, StartDepths, deepest_by_state, excesses, start_depths, sweep_states
@@ -64,9 +65,8 @@ class OffsetKinematics:
         coordinate alike)."""
         m_count, v_count = field.cages.shape[:2]
         columns = m_count * v_count
-        n = len(lay.parts)
         piece_responses = [np.zeros((len(h.vertices), columns)) for h in lay.pieces]
-        origin_responses = np.zeros((n, columns))
+        origin_responses = np.zeros((len(lay.parts), columns))
         for first in range(0, columns, batch):
             chunk = slice(first, min(first + batch, columns))
             unit = np.zeros((columns, chunk.stop - first))
@@ -77,18 +77,7 @@ class OffsetKinematics:
                     piece_responses[m][:, chunk] = moved[p][rows]
                 if pp.part.joint is not None:
                     origin_responses[p, chunk] = moved[p][pp.origin_rows[pp.part.top]]
-        piece_part = np.zeros(len(lay.pieces), dtype=np.int64)
-        parent = np.full(n, -1, dtype=np.int64)
-        origins = np.zeros((n, 3))
-        pieces: list[np.ndarray] = [np.zeros((0, 3))] * len(lay.pieces)
-        for p, pp in enumerate(lay.parts):
-            for c in pp.part.children:
-                parent[c] = p
-            for m, rows in pp.piece_rows.items():
-                pieces[m], piece_part[m] = pp.points[rows], p
-            if pp.part.joint is not None:
-                origins[p] = pp.points[pp.origin_rows[pp.part.top]]
-        rotations = np.stack([lay.frames[pp.part.top][:3, :3] for pp in lay.parts])
+        pieces, piece_part, parent, origins, rotations = rest_tree(lay)
         return cls(pieces, piece_responses, origins, origin_responses, piece_part, parent, rotations)
 
     def gradients(self, pm, lay: Layout, offsets: np.ndarray, found: list[Excess]) -> np.ndarray:
@@ -100,21 +89,18 @@ class OffsetKinematics:
         """
         import mujoco
 
-        model = pm.model
-        data = mujoco.MjData(model)
+        data = mujoco.MjData(pm.model)
         bodies = part_bodies(pm, lay)
         flat = offsets.reshape(-1, 3)
+        origins = self.origins + self.origin_responses @ flat
+        rest = [v + r @ flat for v, r in zip(self.pieces, self.piece_responses, strict=True)]
         out = np.zeros((len(found), flat.shape[0], 3))
         for i, e in enumerate(found):
-            data.qpos[:] = e.qpos
-            mujoco.mj_kinematics(model, data)
-            turn = [data.xmat[b].reshape(3, 3) @ r.T for b, r in zip(bodies, self.rotations, strict=True)]
+            turn, at = posed_parts(pm.model, data, e.qpos, bodies, self.rotations)
             for side, g in ((1.0, e.contact.geoms[0]), (-1.0, e.contact.geoms[1])):
                 m = int(pm.geom_piece[g])
                 p = int(self.piece_part[m])
-                origin = self.origins[p] + self.origin_responses[p] @ flat
-                rest = self.pieces[m] + self.piece_responses[m] @ flat
-                posed = (rest - origin) @ turn[p].T + data.xpos[bodies[p]]
+                posed = (rest[m] - origins[p]) @ turn[p].T + at[p]
                 k = int(np.argmax(side * posed @ e.contact.normal))
                 out[i] += side * np.outer(self.piece_responses[m][k] - self.origin_responses[p],
                                           turn[p].T @ e.contact.normal)
@@ -132,8 +118,10 @@ class ShotPhysics:
     """One training shot as its transfers are composed and swept.
 
     Attributes:
-        lay: the shot's layout, its joint limits trimmed as sampling trims them.
-        field: its piece field; ``kinematics`` the positions the collision work reads, per offset.
+        lay: the shot's layout (give it the joint limits sampling gives it).
+        field: its piece field over its pieces' cages; ``scales`` (M,) the pieces' sizes, metres
+            (their normalised frames' scales, in which the bases are); ``kinematics`` the positions
+            the collision work reads, per offset.
         thickness: the pieces' least thickness, metres.
         validate: the sweep settings (validation's).
         reference: the starting-pose contacts of the shot itself, which every transfer may reach.
@@ -142,6 +130,7 @@ class ShotPhysics:
 
     lay: Layout
     field: PieceField
+    scales: np.ndarray
     kinematics: OffsetKinematics
     thickness: float
     validate: ValidateConfig
@@ -149,12 +138,18 @@ class ShotPhysics:
     unturn: bool = False
 
     @classmethod
-    def build(cls, lay: Layout, field: PieceField, thickness: float, validate: ValidateConfig,
-              unturn: bool = False) -> ShotPhysics:
+    def build(cls, lay: Layout, thickness: float, validate: ValidateConfig, blend: float = 0.03,
+              hinge: float = 0.0, unturn: bool = False) -> ShotPhysics:
+        """The physics of ``lay``, its pieces caged and blended as sampling blends them (``blend``,
+        ``hinge``: see :func:`~artiaug.compose.piece_field`)."""
+        frames, _, cages = zip(*(caged(h) for h in lay.pieces), strict=True)
+        field = piece_field(lay, np.stack([f.to_metres(c.vertices) for f, c in zip(frames, cages, strict=True)]),
+                            cages[0].faces, blend, hinge)
         zero = [np.zeros_like(pp.points) for pp in lay.parts]
         reference = start_depths(piece_model(*compose(lay, zero, thickness, visuals=False),
                                              lay.piece_link).model, validate)
-        return cls(lay, field, OffsetKinematics.of(lay, field), thickness, validate, reference, unturn)
+        return cls(lay, field, np.array([f.scale for f in frames]), OffsetKinematics.of(lay, field), thickness,
+                   validate, reference, unturn)
 
     def energy(self, offsets: np.ndarray) -> tuple[float, np.ndarray]:
         """L_phy of the shot deformed by cage ``offsets`` (M, 42, 3), metres, a share of its diagonal,

@@ -5,15 +5,13 @@ import numpy as np
 import pytest
 import torch
 
-from artiaug.compose import compose, layout, piece_field
+from artiaug.compose import compose, layout
 from artiaug.correct import Kinematics, depth_gradients
-from artiaug.deform.cage import fit_cage
 from artiaug.deform.corpus import make_corpus
-from artiaug.deform.network import BasisNetwork, NetworkConfig, normalise
+from artiaug.deform.network import BasisNetwork, NetworkConfig
 from artiaug.deform.train import TrainConfig, predict_bases, prepare_pairs, train
 from artiaug.io.dataset import load_object
 from artiaug.physics import ShotPhysics
-from artiaug.simready import Hull
 from artiaug.validate import ValidateConfig
 from artiaug.validate.memory import piece_model
 from artiaug.validate.run import deepest_by_state, excesses
@@ -28,12 +26,7 @@ def shot(tmp_path_factory: pytest.TempPathFactory) -> ShotPhysics:
     """The hinge with the post in the lid's sweep, one convex piece per visual, each caged."""
     urdf = HINGE_URDF.replace('<link name="body">\n', '<link name="body">\n    ' + POST + "\n")
     asset = load_object(write_hinge(tmp_path_factory.mktemp("post") / "post", urdf))
-    lay = layout(asset, *one_piece_per_visual(asset))
-    frames = [normalise(h.vertices) for h in lay.pieces]
-    cages = [fit_cage(Hull(f.to_unit(h.vertices), h.faces)) for f, h in zip(frames, lay.pieces, strict=True)]
-    field = piece_field(lay, np.stack([f.to_metres(c.vertices) for f, c in zip(frames, cages, strict=True)]),
-                        cages[0].faces)
-    return ShotPhysics.build(lay, field, 1e-3, CONFIG)
+    return ShotPhysics.build(layout(asset, *one_piece_per_visual(asset)), 1e-3, CONFIG)
 
 
 def test_offset_gradients_match_the_correction_s(shot: ShotPhysics):

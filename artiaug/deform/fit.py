@@ -17,7 +17,7 @@ from scipy.spatial import cKDTree
 
 from artiaug.decompose.convex import sample_surface
 from artiaug.deform import FIT_RIDGE, FIT_ROUNDS
-from artiaug.deform.cage import fit_cage
+from artiaug.deform.cage import Cage, fit_cage
 from artiaug.deform.mvc import mean_value_coordinates
 from artiaug.deform.network import Frame, normalise
 from artiaug.metrics import chamfer
@@ -50,11 +50,16 @@ class PreparedPiece:
     hull_weights: np.ndarray
 
 
-def prepare_piece(piece: Hull, count: int, rng: np.random.Generator) -> PreparedPiece:
-    """Sample ``count`` surface points of ``piece``, fit its cage, compute the coordinates."""
+def caged(piece: Hull) -> tuple[Frame, Hull, Cage]:
+    """``piece`` (metres) normalised: its frame, the piece in it, and its cage in it."""
     frame = normalise(piece.vertices)
     unit = Hull(frame.to_unit(piece.vertices), piece.faces)
-    cage = fit_cage(unit)
+    return frame, unit, fit_cage(unit)
+
+
+def prepare_piece(piece: Hull, count: int, rng: np.random.Generator) -> PreparedPiece:
+    """Sample ``count`` surface points of ``piece``, fit its cage, compute the coordinates."""
+    frame, unit, cage = caged(piece)
     points, _ = sample_surface(unit.vertices, unit.faces, count, rng)
     return PreparedPiece(frame, points, cage.vertices, mean_value_coordinates(points, cage.vertices, cage.faces),
                          cage.faces, unit, mean_value_coordinates(unit.vertices, cage.vertices, cage.faces))

@@ -297,7 +297,11 @@ def trimmed_layout(lay: Layout, thickness: float, config: ValidateConfig) -> tup
     """``lay`` with its joint limits trimmed to where its own contact begins (where the data itself
     collides), and the starting-pose contacts of its in-memory model with those limits."""
     zero = [np.zeros_like(pp.points) for pp in lay.parts]
-    asset, pieces = compose(lay, zero, thickness)
+    return _trimmed(lay, *compose(lay, zero, thickness), config)
+
+
+def _trimmed(lay: Layout, asset: Asset, pieces: list[Hull], config: ValidateConfig) -> tuple[Layout, StartDepths]:
+    """:func:`trimmed_layout` of ``lay`` composed undeformed as ``asset`` with ``pieces``."""
     memory = start_depths(piece_model(asset, pieces, lay.piece_link).model, config)
     limits = trim_limits(asset, pieces, lay.piece_link, config, memory)
     if not limits:
@@ -318,7 +322,7 @@ def prepare_reference(work: Path, lay: Layout, thickness: float, config: Validat
     """
     zero = [np.zeros_like(pp.points) for pp in lay.parts]
     untrimmed, pieces = compose(lay, zero, thickness)
-    lay, memory = trimmed_layout(lay, thickness, config)
+    lay, memory = _trimmed(lay, untrimmed, pieces, config)
     asset = untrimmed.with_limits({j.name: (j.lower, j.upper) for j in lay.asset.joints})
     folder = Path(work) / REFERENCE_DIR / lay.asset.object_id
     sim = make_sim_ready(asset, SimReadyConfig(), collisions=_pieces_by_link(asset, pieces, lay.piece_link))
@@ -385,11 +389,8 @@ def attempt(ref: ReferenceState, index: int, name: str, out: Path, settings: Set
     label = f"{lay.asset.name}_{index:03d}"
     asset, pieces = compose(lay, drawn.displacements, ref.thickness, name=label, limits=drawn.limits,
                             unturn=settings.unturn)
-
-    def misshapen(sample: Asset) -> list[str]:
-        return ref.form.beyond(part_distortion(lay.asset, sample), joint_gaps(lay.asset, sample)) if ref.form else []
-
-    drawn_misshapen = misshapen(asset)
+    drawn_misshapen = ref.form is not None and bool(
+        ref.form.beyond(part_distortion(lay.asset, asset), joint_gaps(lay.asset, asset)))
     asset.meta = {**lay.asset.meta, "anno_id": name}
     composed = time.perf_counter() - start
     provenance = {"stage": "sample", "mode": mode, "reference": lay.asset.object_id, "index": index,
@@ -484,7 +485,8 @@ def attempt(ref: ReferenceState, index: int, name: str, out: Path, settings: Set
             before, asset, pieces = asset, settled_asset, settled_pieces
             _add_trims(trimmed, {n: {**r, "rest_moved": settled[n]} for n, r in trim_record(before, asset).items()})
             outcome = again()
-    beyond = misshapen(asset) if outcome.passed else []
+    distortion, gaps = part_distortion(lay.asset, asset), joint_gaps(lay.asset, asset)
+    beyond = ref.form.beyond(distortion, gaps) if ref.form is not None and outcome.passed else []
     if beyond:  # no correction restores a part's form: a new code is the answer
         outcome = replace(outcome, passed=False, reason="form: " + "; ".join(beyond), failed=["form"])
     final = place(out, name, staged, outcome)
@@ -494,8 +496,7 @@ def attempt(ref: ReferenceState, index: int, name: str, out: Path, settings: Set
                         "" if outcome.passed else outcome.reason, outcome.failed, first.failed, redraws, shrink,
                         bool(correction), correction, {n: r["given_up"] for n, r in trimmed.items()},
                         range_kept(lay.asset, limits), apd, composed,
-                        seconds[0], seconds[1], seconds[2], str(final),
-                        part_distortion(lay.asset, asset), joint_gaps(lay.asset, asset))
+                        seconds[0], seconds[1], seconds[2], str(final), distortion, gaps)
 
 
 def _worst_new(outcome: Outcome) -> float:

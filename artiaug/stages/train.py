@@ -21,15 +21,12 @@ from typing import TypeVar
 
 import numpy as np
 
-from artiaug.compose import piece_field
 from artiaug.decompose.correspond import too_few
-from artiaug.deform.cage import fit_cage
 from artiaug.deform.corpus import make_corpus
 from artiaug.deform.network import (
     BasisNetwork,
     NetworkConfig,
     load_checkpoint,
-    normalise,
     save_checkpoint,
     select_device,
 )
@@ -107,12 +104,11 @@ class TransferPhysics:
     penetration (:meth:`~artiaug.physics.ShotPhysics.energy`).
 
     Attributes:
-        shots: per shot, its physics; ``scales`` its pieces' (M,) scales, metres.
+        shots: per shot, its physics.
         transfers: per (shot, other shot), the (pair index, piece index) of its pairs.
     """
 
     shots: dict[str, ShotPhysics]
-    scales: dict[str, np.ndarray]
     transfers: dict[tuple[str, str], list[tuple[int, int]]]
 
     @classmethod
@@ -122,23 +118,20 @@ class TransferPhysics:
         transfers: dict[tuple[str, str], list[tuple[int, int]]] = {}
         for i, pair in enumerate(pairs):
             transfers.setdefault((pair.reference, pair.other), []).append((i, pair.piece))
-        shots, scales = {}, {}
+        shots = {}
         for shot in sorted({r for r, _ in transfers}):
             lay = reference_layout(work, shot, folders[shot], settings.axis_span)
             thickness = piece_thickness(settings, lay.asset)
             lay, _ = trimmed_layout(lay, thickness, settings.validate)
-            frames = [normalise(h.vertices) for h in lay.pieces]
-            cages = [fit_cage(Hull(f.to_unit(h.vertices), h.faces)) for f, h in zip(frames, lay.pieces, strict=True)]
-            field = piece_field(lay, np.stack([f.to_metres(c.vertices) for f, c in zip(frames, cages, strict=True)]),
-                                cages[0].faces, settings.blend, settings.hinge)
-            shots[shot] = ShotPhysics.build(lay, field, thickness, settings.validate, settings.unturn)
-            scales[shot] = np.array([f.scale for f in frames])
-        return cls(shots, scales, transfers)
+            shots[shot] = ShotPhysics.build(lay, thickness, settings.validate, settings.blend, settings.hinge,
+                                            settings.unturn)
+        return cls(shots, transfers)
 
     def __call__(self, bases: np.ndarray, z: np.ndarray) -> tuple[float, np.ndarray]:
         value, grad = 0.0, np.zeros((len(z), *bases.shape[2:]))
         for (shot, _), members in self.transfers.items():
-            physics, scales = self.shots[shot], self.scales[shot]
+            physics = self.shots[shot]
+            scales = physics.scales
             offsets = np.zeros((len(scales), *bases.shape[2:]))
             for i, m in members:
                 offsets[m] = scales[m] * np.einsum("k,kvd->vd", z[i], bases[i])

@@ -348,8 +348,7 @@ def _by_state(model, config: ValidateConfig, reference: StartDepths | None, marg
         for value in j.values(config.steps):
             later.append((index, j, label, base, baseline, float(value)))
             index += 1
-    ahead = [s for s in later if (s[1].name, s[2], s[5]) in first]
-    for i, j, label, base, baseline, value in ahead + [s for s in later if (s[1].name, s[2], s[5]) not in first]:
+    for i, j, label, base, baseline, value in sorted(later, key=lambda s: (s[1].name, s[2], s[5]) not in first):
         q = base.copy()
         q[j.qpos] = value
         found = []
