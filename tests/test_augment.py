@@ -250,3 +250,55 @@ def test_a_piece_one_object_models_inside_another_part_runs_through_every_stage(
         assert all(len(i) >= 16 for i in corr.indices)  # yet no counterpart is empty
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert any(s["passed"] for s in report["samples"] if s["reference"] == "scissors_000")
+
+
+def test_a_link_cluttered_with_small_parts_in_one_object_only_runs_through_every_stage(tmp_path: Path):
+    """One object's fixed blade carries 24 small studs (buttons, rivets) that no other object has, each
+    welded onto the face away from the other blade. Its link stays within ``max_pieces`` pieces, every
+    piece of every pair has a counterpart, and the object is sampled like the others, studs included."""
+    import trimesh
+
+    from artiaug.decompose.convex import DecomposeConfig
+
+    data = tmp_path / "data"
+    assert runner.invoke(app, ["demo-data", str(data), "--category", "Scissors"]).exit_code == 0
+    folder = data / "scissors_000"
+    asset = load_object(folder)
+    blade = trimesh.util.concatenate([trimesh.Trimesh(v.mesh.vertices, v.mesh.faces)
+                                      for v in asset.links["link_body"].visuals if v.name == "blade"])
+    other = np.concatenate([v.mesh.vertices for v in asset.links["link_0"].visuals])
+    away = -1.0 if other[:, 2].mean() > blade.vertices[:, 2].mean() else 1.0
+    face = blade.vertices[:, 2].max() if away > 0 else blade.vertices[:, 2].min()
+    outer = blade.submesh([np.flatnonzero(blade.face_normals[:, 2] * away > 0.99)], append=True)
+    points, _ = trimesh.sample.sample_surface(outer, 24, seed=0)
+    size = 0.02 * float(np.ptp(blade.vertices[:, 0]))
+    studs = []
+    for x, y, _ in points:
+        z_lo, z_hi = sorted([face - away * 0.5 * size, face + away * size])  # sunk half into the blade
+        studs.append(trimesh.creation.box(bounds=[[x - size, y - size, z_lo], [x + size, y + size, z_hi]]))
+    trimesh.util.concatenate(studs).export(folder / "textured_objs" / "studs.obj")
+    urdf = (folder / "mobility.urdf").read_text()
+    visual = ('<visual name="stud"><origin xyz="0 0 0" rpy="0 0 0"/><geometry>'
+              '<mesh filename="textured_objs/studs.obj"/></geometry></visual>')
+    (folder / "mobility.urdf").write_text(urdf.replace('<visual name="blade">', visual + '<visual name="blade">', 1))
+
+    settings = tmp_path / "tiny.toml"
+    settings.write_text(TINY)
+    result = runner.invoke(app, ["augment", str(data), "--category", "Scissors", "--out", str(tmp_path / "out"),
+                                 "--work", str(tmp_path / "work"), "--settings", str(settings), "--device", "cpu"])
+    assert result.exit_code == 0, result.output
+    from artiaug.io.pieces import read_correspondence
+
+    decomposed = json.loads((tmp_path / "work" / "decompose.json").read_text())
+    cluttered = [lk for lk in decomposed["links"] if lk["object_id"] == "scissors_000" and lk["link"] == "link_body"]
+    assert cluttered and cluttered[0]["pieces"] <= DecomposeConfig().max_pieces
+    for t in decomposed["transfers"]:
+        corr = read_correspondence(tmp_path / "work", t["reference"], t["other"])
+        assert all(len(i) >= DecomposeConfig().min_points for i in corr.indices)
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert "scissors_000" in report["summary"]["shots"]
+    mine = [s for s in report["samples"] if s["reference"] == "scissors_000" and s["passed"]]
+    assert len(mine) == 2
+    for s in mine:
+        sample = load_object(Path(s["path"]))
+        assert sum(v.name == "stud" for v in sample.links["link_body"].visuals) == 1

@@ -8,7 +8,10 @@ import trimesh
 
 from artiaug.decompose.convex import (
     DecomposeConfig,
+    LinkMesh,
+    cache_key,
     clip_triangles,
+    convex_parts,
     decompose_mesh,
     fidelity,
     link_mesh,
@@ -149,7 +152,7 @@ def test_clipping_a_large_triangle_to_a_box_gives_the_cross_section():
 def test_pieces_are_closed_convex_and_faithful(tmp_path: Path):
     asset = load_object(write_u_and_box(tmp_path / "u"))
     mesh = link_mesh(asset, "u")
-    pieces = decompose_mesh(mesh.vertices, mesh.faces, DecomposeConfig(), asset.bbox_diagonal())
+    pieces = decompose_mesh(mesh, DecomposeConfig(), asset.bbox_diagonal())
     assert 3 <= len(pieces) <= DecomposeConfig().max_pieces
     for p in pieces:
         tm = trimesh.Trimesh(p.vertices, p.faces, process=False)
@@ -160,10 +163,55 @@ def test_pieces_are_closed_convex_and_faithful(tmp_path: Path):
     assert fit.mean < 0.01 and fit.to_link_p95 < 0.02, fit
 
 
+def _link(*surfaces: trimesh.Trimesh) -> LinkMesh:
+    """One link whose visuals are ``surfaces``, welded as :func:`link_mesh` welds them."""
+    asset_faces, offset, owner, verts = [], 0, [], []
+    for i, s in enumerate(surfaces):
+        verts.append(np.asarray(s.vertices))
+        asset_faces.append(np.asarray(s.faces) + offset)
+        owner.append(np.full(len(s.faces), i))
+        offset += len(s.vertices)
+    unique, inverse = np.unique(np.round(np.concatenate(verts), 12), axis=0, return_inverse=True)
+    return LinkMesh(unique, inverse.reshape(-1)[np.concatenate(asset_faces)], np.concatenate(owner),
+                    (None,) * len(surfaces))
+
+
+def _board(lo: tuple[float, float, float], hi: tuple[float, float, float]) -> trimesh.Trimesh:
+    return trimesh.creation.box(bounds=np.array([lo, hi]))
+
+
+def test_link_of_convex_parts_gets_them_as_pieces(monkeypatch: pytest.MonkeyPatch):
+    # an open drawer of five boards, each its own visual, touching along their edges: welded, their union
+    # is one concave surface, which CoACD would remesh and cut into slivers
+    boards = [_board((0, 0, 0), (0.4, 0.3, 0.01)), _board((0, 0, 0.01), (0.01, 0.3, 0.15)),
+              _board((0.39, 0, 0.01), (0.4, 0.3, 0.15)), _board((0.01, 0, 0.01), (0.39, 0.01, 0.15)),
+              _board((0.01, 0.29, 0.01), (0.39, 0.3, 0.15))]
+    mesh = _link(*boards)
+    assert len(mesh.vertices) < sum(len(b.vertices) for b in boards), "the boards share welded corners"
+
+    def no_coacd(*args, **kwargs):
+        raise AssertionError("CoACD run on a link of convex parts")
+
+    monkeypatch.setattr("coacd.run_coacd", no_coacd)
+    config = DecomposeConfig()
+    pieces = decompose_mesh(mesh, config, diagonal=0.5)
+    volumes = sorted(trimesh.Trimesh(p.vertices, p.faces).volume for p in pieces)
+    np.testing.assert_allclose(volumes, sorted(b.volume for b in boards), rtol=1e-9)
+    assert convex_parts(mesh, len(boards) - 1) is None, "more parts than max_pieces: CoACD merges them"
+    assert cache_key(mesh, config, 0.5) != cache_key(mesh, DecomposeConfig(max_pieces=4), 0.5)
+
+
+def test_link_with_a_concave_part_goes_to_coacd():
+    open_box = trimesh.creation.box(extents=(0.3, 0.3, 0.3))
+    open_box.update_faces(open_box.face_normals[:, 2] < 0.5)  # the lid removed: open, so not convex
+    assert convex_parts(_link(_board((1, 0, 0), (1.1, 0.1, 0.1)), open_box), 16) is None
+    assert convex_parts(_link(_board((1, 0, 0), (1.1, 0.1, 0.1))), 16) is not None
+
+
 def test_flat_link_gives_pieces_with_volume():
     square = trimesh.creation.box(extents=(0.3, 0.2, 1e-9))
     config = DecomposeConfig()
-    pieces = decompose_mesh(np.asarray(square.vertices), np.asarray(square.faces), config, diagonal=0.36)
+    pieces = decompose_mesh(_link(square), config, diagonal=0.36)
     assert pieces
     for p in pieces:
         tm = trimesh.Trimesh(p.vertices, p.faces, process=False)

@@ -98,25 +98,50 @@ def link_mesh(asset: Asset, link: str) -> LinkMesh:
     return LinkMesh(unique, f[keep], np.concatenate(owner)[keep], tuple(v.name for v in visuals))
 
 
-def cache_key(vertices: np.ndarray, faces: np.ndarray, config: DecomposeConfig, diagonal: float) -> str:
-    """Hex digest of the mesh content, the settings, the thickening length and the CoACD version."""
+def convex_parts(mesh: LinkMesh, max_pieces: int) -> list[np.ndarray] | None:
+    """The link's parts as they are, where they are already convex: (P_i, 3) float64 points each, or None.
+
+    A part is a connected component of the welded mesh (faces joined across
+    edges that exactly two faces share, so boards that only touch stay apart).
+    When every part is a closed convex solid (``trimesh`` ``is_convex``:
+    watertight, every edge convex) and there are at most ``max_pieces`` of
+    them, they are the link's exact convex pieces and CoACD, which cuts a voxel
+    remeshing of their union, has nothing to add (a drawer of six boards: six
+    pieces, not sixteen slivers). Open or self-intersecting meshes, as most of
+    the dataset's are, give None.
+    """
+    import trimesh
+
+    if len(mesh.faces) < 4:
+        return None
+    parts = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).split(only_watertight=False, repair=False)
+    if len(parts) > max_pieces or not all(part.is_convex for part in parts):
+        return None
+    return [np.asarray(part.vertices, np.float64) for part in parts]
+
+
+def cache_key(mesh: LinkMesh, config: DecomposeConfig, diagonal: float) -> str:
+    """Hex digest of the mesh content, the settings, the thickening length, the CoACD version and
+    whether the link's pieces are its :func:`convex_parts` rather than CoACD's."""
     import coacd
 
     digest = hashlib.sha256()
-    digest.update(np.ascontiguousarray(vertices, dtype=np.float64).tobytes())
-    digest.update(np.ascontiguousarray(faces, dtype=np.int64).tobytes())
+    digest.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
+    digest.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
+    if convex_parts(mesh, config.max_pieces) is not None:
+        digest.update(b"convex parts")
     settings = {k: v for k, v in asdict(config).items() if k not in _NOT_IN_KEY}
     digest.update(repr(sorted(settings.items())).encode())
     digest.update(f"{diagonal:.12g}|coacd {getattr(coacd, '__version__', '?')}".encode())
     return digest.hexdigest()
 
 
-def decompose_mesh(vertices: np.ndarray, faces: np.ndarray, config: DecomposeConfig,
-                   diagonal: float) -> list[Hull]:
-    """Convex pieces of one mesh, each closed and at least ``config.min_thickness * diagonal`` thick.
+def decompose_mesh(mesh: LinkMesh, config: DecomposeConfig, diagonal: float) -> list[Hull]:
+    """Convex pieces of one link, each closed and at least ``config.min_thickness * diagonal`` thick.
 
-    CoACD remeshes the link into a closed manifold (the meshes of the dataset
-    are open and self-intersecting), cuts it and merges the cuts down to
+    A link made of closed convex parts gets them as its pieces (:func:`convex_parts`).
+    Otherwise CoACD remeshes the link into a closed manifold (the meshes of the
+    dataset are open and self-intersecting), cuts it and merges the cuts down to
     ``config.max_pieces``; each piece is then refitted to the real surface it
     contains (:func:`refit_points`), which removes the padding of the remeshing.
     ``diagonal`` is the object's bounding-box diagonal in metres. A mesh CoACD
@@ -125,6 +150,10 @@ def decompose_mesh(vertices: np.ndarray, faces: np.ndarray, config: DecomposeCon
     import coacd
 
     thickness = config.min_thickness * diagonal
+    parts = convex_parts(mesh, config.max_pieces)
+    if parts is not None:
+        return [convex_hull(p, thickness) for p in parts]
+    vertices, faces = mesh.vertices, mesh.faces
     if len(faces) < 4 or len(vertices) < 4:
         return [convex_hull(vertices, thickness)] if len(vertices) else []
     coacd.set_log_level("error")

@@ -62,10 +62,9 @@ class LinkPieces:
     mesh: LinkMesh = field(repr=False)
 
 
-def _run_coacd(vertices: np.ndarray, faces: np.ndarray, config: DecomposeConfig,
-               diagonal: float) -> tuple[list[Hull], float]:
+def _run_coacd(mesh: LinkMesh, config: DecomposeConfig, diagonal: float) -> tuple[list[Hull], float]:
     start = time.perf_counter()
-    pieces = decompose_mesh(vertices, faces, config, diagonal)
+    pieces = decompose_mesh(mesh, config, diagonal)
     return pieces, time.perf_counter() - start
 
 
@@ -80,7 +79,7 @@ def link_pieces(assets: list[Asset], config: DecomposeConfig, jobs: int | None =
     from multiprocessing import get_context
 
     done: list[LinkPieces] = []
-    todo: list[tuple[Asset, str, np.ndarray, np.ndarray, float, str, LinkMesh]] = []
+    todo: list[tuple[Asset, str, float, str, LinkMesh]] = []
     for asset in assets:
         diagonal = asset.bbox_diagonal()
         for name in asset.links:
@@ -89,30 +88,30 @@ def link_pieces(assets: list[Asset], config: DecomposeConfig, jobs: int | None =
             mesh = link_mesh(asset, name)
             if not len(mesh.faces):
                 continue
-            key = cache_key(mesh.vertices, mesh.faces, config, diagonal)
+            key = cache_key(mesh, config, diagonal)
             cached = read_cached(key)
             if cached is not None:
                 done.append(LinkPieces(asset.object_id, name, len(mesh.faces), cached, 0.0, True, key, mesh))
                 if progress:
                     progress(f"{asset.object_id}/{name}")
             else:
-                todo.append((asset, name, mesh.vertices, mesh.faces, diagonal, key, mesh))
-    todo.sort(key=lambda t: -len(t[3]))
+                todo.append((asset, name, diagonal, key, mesh))
+    todo.sort(key=lambda t: -len(t[4].faces))
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
 
     def finish(item: tuple, pieces: list[Hull], seconds: float) -> None:
-        asset, name, _, faces, _, key, mesh = item
+        asset, name, _, key, mesh = item
         write_cached(key, pieces)
-        done.append(LinkPieces(asset.object_id, name, len(faces), pieces, seconds, False, key, mesh))
+        done.append(LinkPieces(asset.object_id, name, len(mesh.faces), pieces, seconds, False, key, mesh))
         if progress:
             progress(f"{asset.object_id}/{name}")
 
     if jobs == 1:
         for item in todo:
-            finish(item, *_run_coacd(item[2], item[3], config, item[4]))
+            finish(item, *_run_coacd(item[4], config, item[2]))
     elif todo:
         with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
-            futures = {pool.submit(_run_coacd, item[2], item[3], config, item[4]): item for item in todo}
+            futures = {pool.submit(_run_coacd, item[4], config, item[2]): item for item in todo}
             for future in as_completed(futures):
                 finish(futures[future], *future.result())
     order = {(a.object_id, name): (i, k) for i, a in enumerate(assets) for k, name in enumerate(a.links)}
