@@ -9,6 +9,8 @@ one line, and end the program with status 2; a failed validation ends it with 1.
 from __future__ import annotations
 
 import logging
+import signal
+import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from functools import wraps
@@ -61,16 +63,36 @@ def main(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Show deb
     logging.getLogger("OpenGL").setLevel(logging.WARNING)
 
 
+class Stopped(BaseException):
+    """SIGTERM received: raised where the command is, so that its staging folders are removed on the way out."""
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    raise Stopped
+
+
 def _command(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """Run ``fn``, turning an ArtiaugError into one red line and exit status 2."""
+    """Run ``fn``, turning an ArtiaugError into one red line and exit status 2, and an interrupt
+    (Ctrl-C, SIGTERM) into one line and the shell's status for it (130, 143) once every staging
+    folder the command had open is removed; finished work (cached pieces, written stages) is kept."""
 
     @wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
+        main = threading.current_thread() is threading.main_thread()  # only there can a handler be set
+        previous = signal.signal(signal.SIGTERM, _on_sigterm) if main else None
         try:
             return fn(*args, **kwargs)
         except ArtiaugError as exc:
-            console.print(f"[bold red]error:[/] {exc}", highlight=False)
+            console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None
+        except (KeyboardInterrupt, Stopped) as exc:
+            name = "SIGTERM" if isinstance(exc, Stopped) else "interrupted"
+            console.print(f"[bold red]stopped ({name}):[/] finished work is kept; run the command again to "
+                          "resume", highlight=False, soft_wrap=True)
+            raise typer.Exit(143 if isinstance(exc, Stopped) else 130) from None
+        finally:
+            if main:
+                signal.signal(signal.SIGTERM, previous)
 
     return wrapper
 

@@ -7,6 +7,7 @@ prints them as one line and exits non-zero.
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 
@@ -48,3 +49,22 @@ class ExportError(ArtiaugError):
 
 class ValidationError(ArtiaugError):
     """A simulator check that could not be run at all (a failed check is a report, not an error)."""
+
+
+class SettingsError(ArtiaugError):
+    """A setting or option whose value cannot be used (not finite, out of range, of another kind)."""
+
+
+def check_number(value: float, name: str, *, above: float | None = None, at_least: float | None = None,
+                 below: float | None = None, at_most: float | None = None) -> None:
+    """Raise :class:`SettingsError` naming setting ``name`` (its option ``--name``) unless ``value`` is
+    finite and within the bounds given (``above``/``below`` exclusive, ``at_least``/``at_most`` inclusive)."""
+    bounds = [f"> {above:g}" if above is not None else "", f">= {at_least:g}" if at_least is not None else "",
+              f"< {below:g}" if below is not None else "", f"<= {at_most:g}" if at_most is not None else ""]
+    wanted = " and ".join(b for b in bounds if b)
+    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value) and (
+        (above is None or value > above) and (at_least is None or value >= at_least)
+        and (below is None or value < below) and (at_most is None or value <= at_most))
+    if not ok:
+        raise SettingsError(f"{name} = {value!r} cannot be used", element=f"{name} (--{name.replace('_', '-')})",
+                            fix=f"use a finite number {wanted}" if wanted else "use a finite number")

@@ -20,6 +20,7 @@ the samples so a run can be repeated.
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
@@ -27,7 +28,7 @@ from typing import Any, Literal
 
 from artiaug.correct import CorrectConfig
 from artiaug.decompose.convex import DecomposeConfig
-from artiaug.errors import ArtiaugError
+from artiaug.errors import ArtiaugError, check_number
 from artiaug.synchronize import SyncConfig
 from artiaug.validate import ValidateConfig
 
@@ -137,7 +138,7 @@ def _typed(default: Any, value: Any, key: str, path: Path, table: str) -> Any:
             raise bad()
         return value
     if isinstance(default, float):
-        if isinstance(value, bool) or not isinstance(value, int | float):
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
             raise bad()
         return float(value)
     if isinstance(default, int) or default is None:
@@ -145,7 +146,7 @@ def _typed(default: Any, value: Any, key: str, path: Path, table: str) -> Any:
             raise bad()
         return value
     if isinstance(default, tuple):
-        if not isinstance(value, list) or not all(isinstance(v, int | float) for v in value):
+        if not isinstance(value, list) or not all(isinstance(v, int | float) and math.isfinite(v) for v in value):
             raise bad()
         return tuple(float(v) for v in value)
     if not isinstance(value, type(default)):
@@ -210,4 +211,5 @@ def load_settings(category: str, path: Path | None = None, **overrides: Any) -> 
     if settings.shots < 2 or settings.per_shape < 1:
         raise ArtiaugError(f"shots {settings.shots}, per_shape {settings.per_shape}", element="--shots/--per-shape",
                            fix="use at least 2 shots and 1 sample per shape")
+    check_number(settings.seed, "seed", at_least=0)
     return settings

@@ -13,6 +13,7 @@ import numpy as np
 import trimesh
 
 from artiaug.asset import Asset, SurfaceMesh
+from artiaug.errors import check_number
 from artiaug.transforms import apply, invert
 
 
@@ -35,6 +36,12 @@ class SimReadyConfig:
     min_thickness: float = 2e-3
     flat_visual_offset: float = 1e-4
     min_mass: float = 1e-3
+
+    def __post_init__(self) -> None:
+        check_number(self.density, "density", above=0.0)
+        check_number(self.min_thickness, "min_thickness", at_least=0.0, below=1.0)
+        check_number(self.flat_visual_offset, "flat_visual_offset", at_least=0.0, below=1.0)
+        check_number(self.min_mass, "min_mass", above=0.0)
 
 
 @dataclass(frozen=True)

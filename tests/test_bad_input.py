@@ -117,3 +117,142 @@ def test_assets_with_different_structures_cannot_be_matched():
     a = Asset("a", {"r": Link("r"), "c": Link("c")}, [Joint("j", "revolute", "r", "c", np.eye(4), lower=-1)])
     b = Asset("b", {"r": Link("r"), "c": Link("c")}, [Joint("j", "prismatic", "r", "c", np.eye(4), lower=-1)])
     assert len(build_groups([a, b])) == 2
+
+
+BAD_NUMBERS = [
+    (["validate", "{obj}", "--tolerance", "nan"], "--tolerance"),
+    (["validate", "{obj}", "--tolerance", "0"], "--tolerance"),
+    (["validate", "{obj}", "--steps", "0"], "--steps"),
+    (["convert", "{obj}", "{out}", "--density", "-1"], "--density"),
+    (["convert", "{obj}", "{out}", "--density", "inf"], "--density"),
+    (["convert", "{obj}", "{out}", "--threshold", "0"], "--threshold"),
+    (["convert", "{obj}", "{out}", "--threshold", "nan"], "--threshold"),
+    (["convert", "{obj}", "{out}", "--threshold", "5"], "--threshold"),
+    (["augment", "{data}", "--category", "Test", "--seed", "-1", "--out", "{out}", "--work", "{work}"], "--seed"),
+]
+
+
+@pytest.mark.parametrize(("args", "option"), BAD_NUMBERS,
+                         ids=[f"{a[0]} {o} {a[a.index(o) + 1]}" for a, o in BAD_NUMBERS])
+def test_a_numeric_option_out_of_range_is_one_line_naming_it(args: list[str], option: str, tmp_path: Path):
+    from typer.testing import CliRunner
+
+    from artiaug.cli import app
+
+    obj = write_hinge(tmp_path / "ds" / "hinge")
+    filled = [a.format(obj=obj, out=tmp_path / "out", data=tmp_path / "ds", work=tmp_path / "work") for a in args]
+    result = CliRunner().invoke(app, filled)
+    assert result.exit_code == 2, result.output
+    assert option in result.output and "Traceback" not in result.output
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_setting_that_is_not_finite_is_refused_where_it_is_written(tmp_path: Path):
+    from artiaug.settings import load_settings
+
+    path = tmp_path / "bad.toml"
+    path.write_text("[validate]\ntolerance = nan\n")
+    with pytest.raises(ArtiaugError, match="tolerance") as caught:
+        load_settings("Test", path)
+    assert str(path) in str(caught.value)
+
+
+def test_a_limit_without_lower_or_upper_is_an_error_not_a_locked_joint(tmp_path: Path):
+    folder = write_hinge(tmp_path / "o", HINGE_URDF.replace('lower="-1.5" upper="0"', 'upper="0"'))
+    from artiaug.io.dataset import load_object
+
+    with pytest.raises(UrdfError, match="needs both lower and upper") as caught:
+        load_object(folder)
+    _assert_clear(caught.value, folder, "lower and upper", "joint 'hinge' <limit>")
+
+
+def test_a_joint_with_an_empty_range_is_read_as_fixed_where_it_is_locked(tmp_path: Path, caplog):
+    import numpy as np
+
+    from artiaug.io.dataset import load_object
+
+    moving = load_object(write_hinge(tmp_path / "a"))
+    locked = load_object(write_hinge(tmp_path / "b", HINGE_URDF.replace('lower="-1.5" upper="0"',
+                                                                         'lower="-0.7" upper="-0.7"')))
+    joint = next(j for j in locked.joints if j.name == "hinge")
+    assert joint.type == "fixed" and "cannot move" in caplog.text
+    frames = moving.link_transforms({"hinge": -0.7})
+    np.testing.assert_allclose(locked.link_transforms()["lid"], frames["lid"], atol=1e-12)
+
+
+def test_a_robot_with_no_geometry_fails_validation_and_one_of_primitives_is_measured(tmp_path: Path):
+    from artiaug.validate import validate_asset
+
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "empty" / "mobility.urdf").write_text('<robot name="e"><link name="base"/></robot>')
+    report = validate_asset(tmp_path / "empty")
+    assert not report.passed and "no geometry" in " ".join(c.detail for c in report.checks)
+    (tmp_path / "boxes").mkdir()
+    (tmp_path / "boxes" / "mobility.urdf").write_text("""<?xml version="1.0"?>
+<robot name="boxes">
+  <link name="base"><collision><geometry><box size="0.1 0.1 0.1"/></geometry></collision></link>
+  <link name="lid"><collision><origin xyz="0 0 0.2"/><geometry><box size="0.1 0.1 0.02"/></geometry></collision></link>
+  <joint name="hinge" type="revolute"><parent link="base"/><child link="lid"/><axis xyz="0 1 0"/>
+    <limit lower="0" upper="1" effort="1" velocity="1"/></joint>
+</robot>""")
+    report = validate_asset(tmp_path / "boxes")
+    assert report.diagonal > 0.2 and report.passed, report
+
+
+BAD_META = {"null": ('{"model_cat": null}', None), "list": ('{"model_cat": ["Box"]}', "model_cat"),
+            "deep": ('{"a": ' * 100000 + "1" + "}" * 100000, "nested"), "number": ('{"model_cat": 3}', "model_cat")}
+
+
+@pytest.mark.parametrize(("meta", "needle"), list(BAD_META.values()), ids=list(BAD_META))
+def test_a_meta_json_that_names_no_category_is_skipped_with_its_reason(meta: str, needle: str | None, tmp_path: Path):
+    good = write_hinge(tmp_path / "ds" / "good")
+    bad = write_hinge(tmp_path / "ds" / "bad")
+    (bad / "meta.json").write_text(meta)
+    summary = ingest(tmp_path / "ds", "Box", tmp_path / "work")
+    assert [o.object_id for o in summary.objects] == [good.name]
+    if needle:
+        assert any(needle in s.reason for s in summary.skipped), summary.skipped
+
+
+GEOMETRY = {
+    "vertex_at_1e30": ("v 1e30 0 0", None, MeshError, "from the object's origin"),
+    "scale_1e150": (None, '<mesh filename="textured_objs/box.obj" scale="1e150 1e150 1e150"/>', MeshError,
+                    "from the object's origin"),
+    "negative_box": (None, '<box size="0.1 -0.1 0.1"/>', UrdfError, "negative size"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(GEOMETRY))
+def test_geometry_no_simulator_can_use_is_an_input_error_naming_the_file(case: str, tmp_path: Path):
+    from artiaug.io.dataset import load_object
+
+    vertex, mesh, error, needle = GEOMETRY[case]
+    folder = write_hinge(tmp_path / "o", HINGE_URDF.replace(MESH, mesh, 1) if mesh else HINGE_URDF)
+    if vertex:
+        (folder / "textured_objs" / "far.obj").write_text(f"v 0 0 0\nv 1 0 0\n{vertex}\nv 0 1 0\nf 1 2 4\nf 1 3 4\n")
+        (folder / "mobility.urdf").write_text(HINGE_URDF.replace(
+            "</link>", '<visual><geometry><mesh filename="textured_objs/far.obj"/></geometry></visual></link>', 1))
+    with pytest.raises(error, match=needle) as caught:
+        load_object(folder)
+    assert "link 'body' <visual>" in str(caught.value) and caught.value.fix
+
+
+def test_a_visual_with_no_area_is_left_out_with_a_warning(tmp_path: Path, caplog):
+    from artiaug.io.dataset import load_object
+
+    folder = write_hinge(tmp_path / "o", HINGE_URDF.replace(
+        "</link>", '<visual><geometry><sphere radius="0"/></geometry></visual></link>', 1))
+    asset = load_object(folder)
+    assert len(asset.links["body"].visuals) == 1 and "no area" in caplog.text
+    out = convert(folder, tmp_path / "out", collision="hull")
+    from artiaug.validate import validate_asset
+
+    assert validate_asset(out).passed
+
+
+def test_a_mimic_joint_is_read_with_a_warning(tmp_path: Path, caplog):
+    from artiaug.io.dataset import load_object
+
+    folder = write_hinge(tmp_path / "o", HINGE_URDF.replace('<child link="lid"/>',
+                                                            '<child link="lid"/><mimic joint="fix"/>'))
+    assert load_object(folder).joints and "<mimic> is not supported" in caplog.text

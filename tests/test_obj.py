@@ -1,7 +1,9 @@
 from pathlib import Path
 
 import numpy as np
+import pytest
 
+from artiaug.errors import MeshError
 from artiaug.io.obj import read_obj, write_obj
 from tests.conftest import write_hinge
 
@@ -41,3 +43,27 @@ def test_negative_indices(tmp_path: Path):
     p.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf -4 -3 -2\nf -4 -2 -1\n")
     mesh = read_obj(p, tmp_path)
     assert mesh.faces.tolist() == [[0, 1, 2], [0, 2, 3]]
+
+
+def test_negative_indices_count_back_from_their_own_line_and_tabs_separate(tmp_path: Path):
+    path = tmp_path / "two.obj"
+    path.write_text("v\t0 0 0\nv 1 0 0\nv 0 1 0\nf\t-3 -2 -1\nv 0 0 1\nv 1 0 1\nv 0 1 1\nf -3 -2 -1\n")
+    mesh = read_obj(path, tmp_path)
+    np.testing.assert_array_equal(mesh.faces, [[0, 1, 2], [3, 4, 5]])
+    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\n")  # 0 is no OBJ index
+    with pytest.raises(MeshError, match="does not exist"):
+        read_obj(path, tmp_path)
+
+
+def test_a_texture_name_with_spaces_or_options_is_found_and_one_that_is_not_an_image_dropped(tmp_path: Path,
+                                                                                                caplog):
+    from PIL import Image
+
+    Image.new("RGB", (4, 4)).save(tmp_path / "my texture.png")
+    (tmp_path / "fake.png").write_text("not an image")
+    (tmp_path / "m.mtl").write_text("newmtl a\nmap_Kd -s 1 1 1 my texture.png\nnewmtl b\nmap_Kd fake.png\n")
+    (tmp_path / "m.obj").write_text("mtllib m.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl a\nf 1 2 3\nusemtl b\nf 1 3 2\n")
+    mesh = read_obj(tmp_path / "m.obj", tmp_path)
+    textures = {m.name: [p.name for _, p in m.textures] for m in mesh.materials}
+    assert textures == {"a": ["my texture.png"], "b": []}
+    assert "not an image" in caplog.text

@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from artiaug.asset import Asset
+from artiaug.errors import check_number
 from artiaug.simready import Hull, convex_hull
 
 log = logging.getLogger(__name__)
@@ -59,6 +60,15 @@ class DecomposeConfig:
     samples: int = 4096
     outer_only: bool = True
     min_points: int = 16
+
+    def __post_init__(self) -> None:
+        check_number(self.threshold, "threshold", above=0.0, at_most=1.0)
+        for name in ("max_pieces", "preprocess_resolution", "mcts_iterations", "mcts_depth", "mcts_nodes",
+                     "resolution", "samples", "min_points"):
+            check_number(getattr(self, name), name, at_least=1)
+        check_number(self.min_thickness, "min_thickness", at_least=0.0, below=1.0)
+        check_number(self.refit_margin, "refit_margin", at_least=0.0, below=1.0)
+        check_number(self.seed, "seed", at_least=0)
 
 
 @dataclass(frozen=True)

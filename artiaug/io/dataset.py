@@ -22,8 +22,18 @@ def read_meta(folder: Path) -> dict:
         meta = json.loads(path.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise DatasetError(f"invalid JSON: {exc}", path=path, fix="repair or remove meta.json") from exc
+    except RecursionError as exc:
+        raise DatasetError("meta.json is nested too deeply to read", path=path,
+                           fix="repair or remove meta.json") from exc
+    except OSError as exc:
+        raise DatasetError(f"cannot read meta.json: {exc.strerror or exc}", path=path,
+                           fix="check its permissions") from exc
     if not isinstance(meta, dict):
         raise DatasetError("meta.json is not a JSON object", path=path, fix="repair or remove meta.json")
+    category = meta.get("model_cat")
+    if category is not None and not isinstance(category, str):
+        raise DatasetError(f"model_cat is {json.dumps(category)[:40]}, not a category name", path=path,
+                           element="model_cat", fix='write the category as a string, e.g. "Scissors"')
     return meta
 
 

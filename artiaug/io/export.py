@@ -129,6 +129,21 @@ def _safe_stem(text: str) -> str:
     return "".join(c if c.isalnum() or c in "-_" else "_" for c in text)
 
 
+def link_stems(names: list[str]) -> dict[str, str]:
+    """A file-name stem for each link name, unique even ignoring case: names that sanitise alike
+    (``a b`` and ``a_b``, ``a.b`` and ``a/b``, ``A`` and ``a``) get ``_1``, ``_2``... after the first."""
+    stems: dict[str, str] = {}
+    used: set[str] = set()
+    for name in names:
+        safe = _safe_stem(name) or "link"
+        stem, k = safe, 1
+        while stem.lower() in used:
+            stem, k = f"{safe}_{k}", k + 1
+        used.add(stem.lower())
+        stems[name] = stem
+    return stems
+
+
 def _write_hull(hull: Hull, path: Path) -> None:
     lines = [f"v {x:.10g} {y:.10g} {z:.10g}" for x, y, z in hull.vertices]
     lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in hull.faces]
@@ -144,7 +159,7 @@ def _write_folder(sim: SimReadyAsset, folder: Path, provenance: dict) -> None:
             for material in visual.mesh.materials:
                 for _, src in material.textures:
                     if src not in textures:
-                        stem, suffix = src.stem, src.suffix
+                        stem, suffix = _safe_stem(src.stem), src.suffix  # no spaces: simulators split on them
                         name, k = f"{stem}{suffix}", 1
                         while name in textures.values():
                             name, k = f"{stem}_{k}{suffix}", k + 1
@@ -156,8 +171,9 @@ def _write_folder(sim: SimReadyAsset, folder: Path, provenance: dict) -> None:
     references = {src: f"../{IMAGE_DIR}/{name}" for src, name in textures.items()}
     visual_files: dict[str, list[str]] = {}
     collision_files: dict[str, list[str]] = {}
+    stems = link_stems(list(asset.links))
     for name in asset.links:
-        stem = _safe_stem(name)
+        stem = stems[name]
         visual_files[name] = []
         for i, mesh in enumerate(sim.visuals[name]):
             base = f"{stem}-visual-{i}"
@@ -186,19 +202,53 @@ def _motion(asset: Asset, link: str) -> str:
     return "slider" if joint.type == "prismatic" else "hinge"
 
 
+def _clear_stale_staging(out: Path) -> None:
+    """Remove the staging folders of ``out`` left by runs that were killed (their process is gone)."""
+    for folder in out.parent.glob(f".{out.name}.*.tmp"):
+        pid = folder.name[len(out.name) + 2:].split(".", 1)[0]
+        if pid.isdigit() and not _alive(int(pid)):
+            shutil.rmtree(folder, ignore_errors=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
 def write_asset(sim: SimReadyAsset, out: Path, *, force: bool = False, provenance: dict | None = None) -> Path:
-    """Write ``sim`` as the folder ``out``; refuses to replace an existing one unless ``force``."""
+    """Write ``sim`` as the folder ``out``; refuses to replace an existing one unless ``force``.
+
+    The folder is staged beside ``out`` (``.OUT.<pid>.<random>.tmp``, removed however the write
+    ends, and by the next write where a killed run left one) and renamed into place. Without
+    ``force`` the rename itself refuses a folder that appeared meanwhile (another run's), so of two
+    runs to one output one reports it exists and none is lost.
+    """
     out = Path(out).resolve()
     if out.exists() and not force:
         raise ExportError("output folder already exists", path=out, fix="pass --force to replace it")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ExportError(f"cannot create the folder above it: {exc.strerror or exc}", path=out,
+                          fix="choose an output whose parent is a writable folder") from exc
+    _clear_stale_staging(out)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.{os.getpid()}.", suffix=".tmp", dir=out.parent))
     try:
         _write_folder(sim, staging / "asset", provenance or {})
-        if out.exists():
-            old = staging / "old"
-            os.replace(out, old)
-        os.replace(staging / "asset", out)
+        if force and out.exists():
+            os.replace(out, staging / "old")
+        try:
+            os.rename(staging / "asset", out)  # fails where a non-empty folder (or a file) is there
+        except OSError as exc:
+            if out.exists():
+                raise ExportError("output folder already exists (written meanwhile by another run)",
+                                  path=out, fix="pass --force to replace it") from exc
+            raise
     except ArtiaugError:
         raise
     except OSError as exc:

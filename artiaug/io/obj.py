@@ -15,6 +15,7 @@ import logging
 from pathlib import Path
 
 import numpy as np
+from PIL import Image, UnidentifiedImageError
 
 from artiaug.asset import Material, SurfaceMesh
 from artiaug.errors import MeshError
@@ -41,7 +42,7 @@ def read_obj(path: Path, root: Path) -> SurfaceMesh:
     verts: list[str] = []
     uvs: list[list[str]] = []
     normals: list[str] = []
-    faces: list[tuple[list[str], int]] = []
+    faces: list[tuple[list[str], int, tuple[int, int, int]]] = []
     mtllibs: list[str] = []
     material_names: list[str] = []
     material_index: dict[str, int] = {}
@@ -50,7 +51,8 @@ def read_obj(path: Path, root: Path) -> SurfaceMesh:
         line = raw.strip()
         if not line or line[0] == "#":
             continue
-        key, _, rest = line.partition(" ")
+        key, *more = line.split(None, 1)  # any whitespace separates, tabs included
+        rest = more[0] if more else ""
         if key == "v":
             parts = rest.split()
             if len(parts) < 3:
@@ -67,7 +69,7 @@ def read_obj(path: Path, root: Path) -> SurfaceMesh:
             if len(tokens) < 3:
                 raise MeshError("face needs at least three vertices", path=path, element=f"line {lineno}",
                                 fix="fix or re-export the mesh")
-            faces.append((tokens, current))
+            faces.append((tokens, current, (len(verts), len(uvs), len(normals))))  # a negative index counts back
         elif key == "usemtl":
             name = rest.strip()
             if name not in material_index:
@@ -89,7 +91,7 @@ def read_obj(path: Path, root: Path) -> SurfaceMesh:
         bad = int(np.flatnonzero(~np.isfinite(v).all(axis=1))[0]) + 1
         raise MeshError(f"vertex {bad} is NaN or infinite", path=path, element=f"vertex {bad}",
                         fix="fix or re-export the mesh")
-    tri_v, tri_t, tri_n, tri_m = _triangulate(faces, len(v), len(vt), len(vn), path)
+    tri_v, tri_t, tri_n, tri_m = _triangulate(faces, (len(v), len(vt), len(vn)), path)
     if len(vn):
         norms = np.linalg.norm(vn, axis=1, keepdims=True)
         vn = np.divide(vn, norms, out=np.zeros_like(vn), where=norms > 0)
@@ -103,32 +105,33 @@ def read_obj(path: Path, root: Path) -> SurfaceMesh:
                        face_materials=tri_m, materials=materials)
 
 
-def _triangulate(faces: list[tuple[list[str], int]], nv: int, nt: int, nn: int,
+def _triangulate(faces: list[tuple[list[str], int, tuple[int, int, int]]], totals: tuple[int, int, int],
                  path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Fan-triangulate OBJ face records -> (F, 3) v, vt, vn indices (-1 absent) and (F,) materials."""
+    """Fan-triangulate OBJ face records (tokens, material, the v, vt and vn counts read before the
+    face: a negative index counts back from there) -> (F, 3) v, vt, vn indices (-1 absent) and (F,)
+    materials; ``totals`` are the file's v, vt and vn counts."""
     out_v: list[tuple[int, int, int]] = []
     out_t: list[tuple[int, int, int]] = []
     out_n: list[tuple[int, int, int]] = []
     out_m: list[int] = []
-    counts = (nv, nt, nn)
 
-    def index(text: str, which: int) -> int:
+    def index(text: str, which: int, before: tuple[int, int, int]) -> int:
         if not text:
             return -1
         i = int(text)
-        i = i - 1 if i > 0 else counts[which] + i
-        if not 0 <= i < counts[which]:
+        i = i - 1 if i > 0 else before[which] + i if i < 0 else -1  # 0 is no index at all
+        if not 0 <= i < totals[which]:
             raise MeshError(f"face refers to {('vertex', 'texture coordinate', 'normal')[which]} {text}, "
                             f"which does not exist", path=path, fix="fix or re-export the mesh")
         return i
 
     try:
-        for tokens, material in faces:
+        for tokens, material, before in faces:
             corners = []
             for tok in tokens:
                 parts = tok.split("/")
                 parts += [""] * (3 - len(parts))
-                corners.append((index(parts[0], 0), index(parts[1], 1), index(parts[2], 2)))
+                corners.append(tuple(index(parts[k], k, before) for k in range(3)))
             for k in range(1, len(corners) - 1):
                 a, b, c = corners[0], corners[k], corners[k + 1]
                 out_v.append((a[0], b[0], c[0]))
@@ -153,6 +156,28 @@ def _read_mtllibs(names: list[str], obj_path: Path, root: Path) -> dict[str, Mat
     return materials
 
 
+def _texture_file(value: str, mtl: Path, root: Path, key: str) -> tuple[Path | None, str]:
+    """The file a texture statement's ``value`` names (after its options, such as ``-s 1 1 1``; the
+    name may hold spaces) -> (the resolved path, or None where no such file exists; the reference)."""
+    tokens = value.split()
+    for start in range(len(tokens)):  # the longest tail of the statement that is a file
+        reference = " ".join(tokens[start:])
+        texture = resolve_inside(reference, mtl.parent, root, referrer=mtl, element=f"{key} {reference}")
+        if texture.is_file():
+            return texture, reference
+    return None, tokens[-1] if tokens else ""
+
+
+def _is_image(path: Path) -> bool:
+    """Whether ``path`` holds an image Pillow can read (its header checked, not the whole file)."""
+    try:
+        with Image.open(path) as image:
+            image.verify()
+    except (OSError, UnidentifiedImageError, SyntaxError, ValueError):
+        return False
+    return True
+
+
 def read_mtl(path: Path, root: Path) -> dict[str, Material]:
     """Parse an MTL file -> {material name: :class:`Material`}, texture paths resolved and checked."""
     blocks: dict[str, tuple[list[tuple[str, str]], list[tuple[str, Path]]]] = {}
@@ -169,12 +194,13 @@ def read_mtl(path: Path, root: Path) -> dict[str, Material]:
         elif current is None:
             continue
         elif key in TEXTURE_KEYS:
-            reference = value.split()[-1] if value else ""
-            texture = resolve_inside(reference, path.parent, root, referrer=path, element=f"{key} {reference}")
-            if texture.is_file():
-                blocks[current][1].append((key, texture))
-            else:
+            texture, reference = _texture_file(value, path, root, key)
+            if texture is None:
                 log.warning("%s: texture '%s' of material '%s' does not exist; dropped", path, reference, current)
+            elif not _is_image(texture):
+                log.warning("%s: texture '%s' of material '%s' is not an image; dropped", path, reference, current)
+            else:
+                blocks[current][1].append((key, texture))
         else:
             blocks[current][0].append((key, value))
     return {name: Material(name, tuple(st), tuple(tx)) for name, (st, tx) in blocks.items()}

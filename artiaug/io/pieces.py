@@ -12,14 +12,14 @@ to a temporary name and renamed into place.
 from __future__ import annotations
 
 import os
-import tempfile
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from artiaug.errors import ArtiaugError
-from artiaug.io.workfolder import CORRESPONDENCE_DIR, PIECES_DIR
+from artiaug.io.workfolder import CORRESPONDENCE_DIR, PIECES_DIR, atomic_file
 from artiaug.simready import Hull
 
 
@@ -33,16 +33,12 @@ def cache_dir() -> Path:
 
 def save_npz(path: Path, **arrays: np.ndarray) -> None:
     """Write ``arrays`` to ``path`` (.npz), atomically."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".npz", dir=path.parent)
-    os.close(fd)
-    try:
-        np.savez(tmp, **arrays)
-        os.replace(tmp, path)
-    except OSError as exc:
-        Path(tmp).unlink(missing_ok=True)
-        raise ArtiaugError(f"cannot write: {exc.strerror or exc}", path=path,
-                           fix="check free space and permissions") from exc
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+
+    atomic_file(path, write)
 
 
 def load_npz(path: Path, stage: str = "decompose") -> dict[str, np.ndarray]:
@@ -52,7 +48,7 @@ def load_npz(path: Path, stage: str = "decompose") -> dict[str, np.ndarray]:
     try:
         with np.load(path, allow_pickle=False) as data:
             return {k: data[k] for k in data.files}
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:  # truncated, or not an .npz at all
         raise ArtiaugError(f"artefact is unreadable ({exc})", path=path,
                            fix=f"delete it and rerun 'artiaug {stage}'") from exc
 
@@ -80,7 +76,7 @@ def read_cached(key: str, root: Path | None = None) -> list[Hull] | None:
         return None
     try:
         return _unpack(load_npz(path))
-    except ArtiaugError:
+    except (ArtiaugError, KeyError, IndexError):  # unreadable, or written without the arrays: a miss
         return None
 
 

@@ -8,6 +8,7 @@ all joints at 0, the visual ``<origin>`` and ``<mesh scale>`` applied).
 
 from __future__ import annotations
 
+import logging
 import math
 from pathlib import Path
 
@@ -19,6 +20,8 @@ from artiaug.errors import MeshError, UrdfError
 from artiaug.io.obj import read_obj
 from artiaug.io.paths import resolve_inside
 from artiaug.transforms import from_xyz_rpy
+
+log = logging.getLogger(__name__)
 
 _PARSER_OPTIONS = dict(resolve_entities=False, no_network=True, load_dtd=False, dtd_validation=False,
                        huge_tree=False, remove_comments=True)
@@ -90,6 +93,8 @@ def _read_joint(node: etree._Element, path: Path) -> Joint:
     if not name:
         raise UrdfError("joint without a name", path=path, element="<joint>", fix="add name=\"...\"")
     jtype = node.get("type")
+    if node.find("mimic") is not None:
+        log.warning("%s: %s: <mimic> is not supported; the joint is read as moving on its own", path, element)
     if jtype not in JOINT_TYPES:
         raise UrdfError(f"joint type '{jtype}' is not supported", path=path, element=element,
                         fix=f"use one of {', '.join(JOINT_TYPES)}")
@@ -111,11 +116,21 @@ def _read_joint(node: etree._Element, path: Path) -> Joint:
         if limit is None:
             raise UrdfError(f"a {jtype} joint needs <limit lower=... upper=...>", path=path, element=element,
                             fix="add the limits, or make the joint continuous")
+        if limit.get("lower") is None or limit.get("upper") is None:  # URDF reads a missing one as 0
+            raise UrdfError(f"a {jtype} joint's <limit> needs both lower and upper", path=path,
+                            element=f"{element} <limit>", fix="give both, or make the joint continuous or fixed")
         lower = _scalar(limit, "lower", 0.0, path, f"{element} <limit>")
         upper = _scalar(limit, "upper", 0.0, path, f"{element} <limit>")
         if lower > upper:
             raise UrdfError(f"lower limit {lower} is above upper limit {upper}", path=path,
                             element=f"{element} <limit>", fix="swap the two values")
+        if lower == upper:  # simulators read an empty range as no limit at all: the joint would swing free
+            log.warning("%s: %s: lower and upper limits are both %g, so it cannot move; read as a fixed joint "
+                        "at that value", path, element, lower)
+            locked = Joint(name=name, type=jtype, parent=parent.get("link"), child=child.get("link"),
+                           origin=_origin(node, path, element), axis=axis, lower=lower, upper=upper)
+            return Joint(name=name, type="fixed", parent=locked.parent, child=locked.child,
+                         origin=locked.origin @ locked.motion(lower), axis=axis)
     if limit is not None:
         effort = _scalar(limit, "effort", 0.0, path, f"{element} <limit>")
         velocity = _scalar(limit, "velocity", 0.0, path, f"{element} <limit>")
@@ -129,14 +144,20 @@ def _primitive(geometry: etree._Element, path: Path, element: str) -> SurfaceMes
 
     box, cyl, sph = geometry.find("box"), geometry.find("cylinder"), geometry.find("sphere")
     if box is not None:
-        mesh = trimesh.creation.box(extents=_floats(box.get("size"), 3, (0, 0, 0), path, f"{element} <box>"))
+        sizes = _floats(box.get("size"), 3, (0, 0, 0), path, f"{element} <box>")
+        mesh = trimesh.creation.box(extents=sizes)
     elif cyl is not None:
-        mesh = trimesh.creation.cylinder(radius=_scalar(cyl, "radius", 0.0, path, element),
-                                         height=_scalar(cyl, "length", 0.0, path, element), sections=32)
+        sizes = np.array([_scalar(cyl, "radius", 0.0, path, element), _scalar(cyl, "length", 0.0, path, element)])
+        mesh = trimesh.creation.cylinder(radius=sizes[0], height=sizes[1], sections=32)
     elif sph is not None:
-        mesh = trimesh.creation.icosphere(subdivisions=2, radius=_scalar(sph, "radius", 0.0, path, element))
+        sizes = np.array([_scalar(sph, "radius", 0.0, path, element)])
+        mesh = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+        mesh.vertices = mesh.vertices * sizes[0]  # radius 0 gives a point, not NaN
     else:
         return None
+    if (sizes < 0).any():
+        raise UrdfError(f"a {geometry[0].tag} with a negative size {sizes.tolist()}", path=path, element=element,
+                        fix="give sizes >= 0")
     return SurfaceMesh(vertices=np.asarray(mesh.vertices), faces=np.asarray(mesh.faces))
 
 
@@ -171,7 +192,7 @@ def _read_visual(node: etree._Element, link_tf: np.ndarray, path: Path, root: Pa
         normals = np.divide(normals, lengths, out=np.zeros_like(normals), where=lengths > 0)
         mesh = mesh.with_vertices(mesh.vertices * scale)
         mesh.normals = normals
-        if np.prod(scale) < 0:  # a mirroring scale flips the winding
+        if np.prod(np.sign(scale)) < 0:  # a mirroring scale flips the winding
             mesh.faces = mesh.faces[:, ::-1].copy()
             mesh.face_uvs = mesh.face_uvs[:, ::-1].copy()
             mesh.face_normals = mesh.face_normals[:, ::-1].copy()
@@ -214,9 +235,41 @@ def read_urdf(path: Path, root: Path | None = None) -> Asset:
                      links={name: Link(name) for name in link_nodes}, joints=read_joints(robot, path), source=path)
     transforms = skeleton.link_transforms()
     cache: dict[Path, SurfaceMesh] = {}
+    placed: list[tuple[str, str, Visual]] = []
     for name, node in link_nodes.items():
-        skeleton.links[name].visuals = [
-            _read_visual(v, transforms[name], path, root, f"link '{name}' <visual> {i}", cache)
-            for i, v in enumerate(node.findall("visual"))
-        ]
+        for i, v in enumerate(node.findall("visual")):
+            element = f"link '{name}' <visual> {i}"
+            placed.append((name, element, _read_visual(v, transforms[name], path, root, element, cache)))
+    for name, _, visual in _sane(placed, path):
+        skeleton.links[name].visuals.append(visual)
     return skeleton
+
+
+FARTHEST = 1e4
+"""Metres: no articulated object reaches this far from its origin; a mesh that does has the wrong units or scale."""
+
+
+def _sane(placed: list[tuple[str, str, Visual]], path: Path) -> list[tuple[str, str, Visual]]:
+    """The placed visuals (link, element, visual) whose geometry simulators can use: one that is not
+    finite, or reaches :data:`FARTHEST` metres from the origin (a vertex at 1e30, a scale of 1e150),
+    is a :class:`MeshError`; one with no area at all (every triangle collapsed: a sphere of radius 0,
+    a scale of 1e-300) is left out with a warning."""
+    kept = []
+    for name, element, visual in placed:
+        v = visual.mesh.vertices
+        where = visual.source or path
+        if not np.isfinite(v).all():
+            raise MeshError("vertices are not finite once scaled and placed", path=where, element=element,
+                            fix="check the <mesh scale> and <origin> of the visual")
+        reach = float(np.abs(v).max()) if len(v) else 0.0
+        if reach > FARTHEST:
+            raise MeshError(f"the mesh reaches {reach:.3g} m from the object's origin", path=where, element=element,
+                            fix="check the mesh's units, its <mesh scale> and the <origin>")
+        tri = v[visual.mesh.faces]
+        area = float(np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()) / 2
+        size = float(np.linalg.norm(np.ptp(v, axis=0))) if len(v) else 0.0
+        if size == 0.0 or not area > 1e-12 * size**2:
+            log.warning("%s: %s: the mesh has no area (every triangle collapsed); it is left out", path, element)
+            continue
+        kept.append((name, element, visual))
+    return kept

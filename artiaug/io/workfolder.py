@@ -12,7 +12,7 @@ import hashlib
 import json
 import os
 import tempfile
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -77,21 +77,39 @@ def _plain(obj: Any) -> Any:
     return obj
 
 
-def write_json(path: Path, payload: Any) -> Path:
-    """Write ``payload`` (dataclasses, paths and arrays allowed) as indented JSON, atomically."""
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+
+
+def atomic_file(path: Path, write: Callable[[Path], None]) -> Path:
+    """``write(tmp)`` a temporary file beside ``path``, then rename it into place with the mode a
+    plain ``open`` would have given it (the user's umask, not the temporary file's 0600); however
+    the write ends (an error, an interrupt) the temporary file goes."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(_plain(payload), fh, indent=2, sort_keys=False)
-            fh.write("\n")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        os.close(fd)
+    except OSError as exc:
+        raise ArtiaugError(f"cannot write: {exc.strerror or exc}", path=path,
+                           fix="check that the folder above it is a writable folder") from exc
+    tmp = Path(name)
+    try:
+        write(tmp)
+        os.chmod(tmp, 0o666 & ~_UMASK)
         os.replace(tmp, path)
     except OSError as exc:
-        Path(tmp).unlink(missing_ok=True)
         raise ArtiaugError(f"cannot write: {exc.strerror or exc}", path=path,
                            fix="check free space and permissions") from exc
+    finally:
+        tmp.unlink(missing_ok=True)
     return path
+
+
+def write_json(path: Path, payload: Any) -> Path:
+    """Write ``payload`` (dataclasses, paths and arrays allowed) as indented JSON, atomically."""
+    text = json.dumps(_plain(payload), indent=2, sort_keys=False) + "\n"
+    return atomic_file(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
 def read_json(path: Path) -> Any:

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from artiaug.errors import ArtiaugError
 from artiaug.io.dataset import load_object
+from artiaug.io.paths import keep_apart
 from artiaug.io.workfolder import (
     REPORT_FILE,
     SETTINGS_FILE,
@@ -92,6 +93,8 @@ def augment(data: Path | None, category: str, out: Path, settings: Settings, *, 
     stages = stages or quiet
     work = Path(work) if work else default_work(category)
     out = Path(out)
+    keep_apart(out, "--out", {"DATA": data, "--work": work})
+    keep_apart(work, "--work", {"DATA": data}, may_hold=True)
     times: dict[str, float] = {}
     start = time.perf_counter()
     if data is None:

@@ -15,6 +15,7 @@ from artiaug.errors import ArtiaugError
 from artiaug.ingest import parts
 from artiaug.io.dataset import load_object
 from artiaug.io.export import write_asset
+from artiaug.io.paths import keep_apart
 from artiaug.simready import Hull, SimReadyAsset, SimReadyConfig, make_sim_ready
 from artiaug.stages import Progress
 from artiaug.stages.decompose import link_pieces, pieces_in_link_frames
@@ -54,6 +55,7 @@ def convert(object_dir: Path, out: Path, *, config: SimReadyConfig | None = None
     if collision not in COLLISION_MODES:
         raise ArtiaugError(f"unknown collision mode '{collision}'", element="--collision",
                            fix=f"use one of {', '.join(COLLISION_MODES)}")
+    keep_apart(out, "OUT_DIR", {"OBJECT_DIR": object_dir})
     asset = load_object(object_dir)
     config = config or SimReadyConfig()
     provenance: dict = {"stage": "convert", "source": str(Path(object_dir).resolve()), "collision": collision}

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import time
 from collections import Counter
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -62,10 +64,13 @@ class LinkPieces:
     mesh: LinkMesh = field(repr=False)
 
 
-def _run_coacd(mesh: LinkMesh, config: DecomposeConfig, diagonal: float) -> tuple[list[Hull], float]:
+def _run_coacd(job: tuple[int, LinkMesh, DecomposeConfig, float]) -> tuple[int, list[Hull], float]:
+    """One link's pieces (its index in the queue, its mesh, the settings, the object's diagonal in
+    metres) -> the index, the pieces and the seconds they took."""
+    index, mesh, config, diagonal = job
     start = time.perf_counter()
     pieces = decompose_mesh(mesh, config, diagonal)
-    return pieces, time.perf_counter() - start
+    return index, pieces, time.perf_counter() - start
 
 
 def link_pieces(assets: list[Asset], config: DecomposeConfig, jobs: int | None = None,
@@ -73,11 +78,10 @@ def link_pieces(assets: list[Asset], config: DecomposeConfig, jobs: int | None =
     """Convex pieces of every link with geometry (of the links in ``only``), from the cache where it has them.
 
     Cache misses run CoACD in ``jobs`` worker processes (default: one per CPU),
-    largest meshes first; each result is cached as soon as it arrives.
+    largest meshes first; each result is cached as soon as it arrives. An interrupt (Ctrl-C,
+    SIGTERM) kills the workers at once instead of waiting for the queued links: what finished is
+    in the cache, and a rerun resumes from it.
     """
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    from multiprocessing import get_context
-
     done: list[LinkPieces] = []
     todo: list[tuple[Asset, str, float, str, LinkMesh]] = []
     for asset in assets:
@@ -99,21 +103,28 @@ def link_pieces(assets: list[Asset], config: DecomposeConfig, jobs: int | None =
     todo.sort(key=lambda t: -len(t[4].faces))
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
 
-    def finish(item: tuple, pieces: list[Hull], seconds: float) -> None:
-        asset, name, _, key, mesh = item
+    def finish(index: int, pieces: list[Hull], seconds: float) -> None:
+        asset, name, _, key, mesh = todo[index]
         write_cached(key, pieces)
         done.append(LinkPieces(asset.object_id, name, len(mesh.faces), pieces, seconds, False, key, mesh))
         if progress:
             progress(f"{asset.object_id}/{name}")
 
+    queue = [(i, item[4], config, item[2]) for i, item in enumerate(todo)]
     if jobs == 1:
-        for item in todo:
-            finish(item, *_run_coacd(item[4], config, item[2]))
+        for job in queue:
+            finish(*_run_coacd(job))
     elif todo:
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
-            futures = {pool.submit(_run_coacd, item[4], config, item[2]): item for item in todo}
-            for future in as_completed(futures):
-                finish(futures[future], *future.result())
+        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+        try:
+            for future in as_completed([pool.submit(_run_coacd, job) for job in queue]):
+                finish(*future.result())
+        except BaseException:  # an interrupt or a failed link: stop now, not after the queued links
+            pool.shutdown(wait=False, cancel_futures=True)
+            for worker in multiprocessing.active_children():
+                worker.terminate()
+            raise
+        pool.shutdown()
     order = {(a.object_id, name): (i, k) for i, a in enumerate(assets) for k, name in enumerate(a.links)}
     return sorted(done, key=lambda lp: order[(lp.object_id, lp.link)])
 

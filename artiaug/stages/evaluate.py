@@ -24,6 +24,7 @@ import numpy as np
 
 from artiaug.errors import ArtiaugError
 from artiaug.io.dataset import load_object
+from artiaug.io.paths import keep_apart
 from artiaug.io.workfolder import EVALUATION_FILE, write_json
 from artiaug.metrics import Scores, object_cloud, score
 from artiaug.settings import Settings
@@ -135,6 +136,7 @@ def evaluate(data: Path, category: str, out: Path, settings: Settings, *, work: 
     start = time.perf_counter()
     work = Path(work) if work else default_work(category)
     out = Path(out)
+    keep_apart(out, "--out", {"DATA": data, "--work": work})
     ingested = ingest(Path(data), category, work, progress=stages("ingest", None))
     shots, test_ids = split(ingested, settings.shots)
     if not test_ids:

@@ -14,6 +14,7 @@ from artiaug.errors import ArtiaugError, DatasetError
 from artiaug.ingest import Group, build_groups
 from artiaug.io.dataset import Skip, find_objects, load_object
 from artiaug.io.export import write_asset
+from artiaug.io.paths import keep_apart
 from artiaug.io.workfolder import INGEST_FILE, read_json, write_json
 from artiaug.simready import SimReadyConfig, make_sim_ready
 from artiaug.stages import Progress, seeded_rng
@@ -89,6 +90,7 @@ def ingest(data: Path, category: str, work: Path, progress: Progress | None = No
 
     An object that fails to load is skipped with its reason; no object at all is an error.
     """
+    keep_apart(work, "--work", {"DATA": data}, may_hold=True)
     folders, skipped = find_objects(data, category)
     assets: list[Asset] = []
     for folder in folders:

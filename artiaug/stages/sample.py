@@ -26,6 +26,7 @@ from artiaug.errors import ArtiaugError
 from artiaug.fidelity import FormLimits, joint_gaps, part_distortion
 from artiaug.io.dataset import load_object
 from artiaug.io.export import write_asset
+from artiaug.io.paths import keep_apart
 from artiaug.io.pieces import read_object_pieces
 from artiaug.io.workfolder import (
     REFERENCE_DIR,
@@ -558,6 +559,7 @@ def sample(work: Path, references: dict[str, Path], out: Path, settings: Setting
     under ``skipped``; the others carry on. Every reference skipped is an error.
     """
     out = Path(out)
+    keep_apart(out, "--out", {"--work": work, **{f"reference {r}": f for r, f in references.items()}})
     fingerprint = digest(settings.as_dict(), mode, sorted(references), read_json(work / SYNC_FILE).get("fingerprint")
                           if mode != "scaling" else None)
     previous = {}

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from typing import Literal, get_args
 
 from artiaug.asset import Joint
-from artiaug.errors import ValidationError
+from artiaug.errors import ValidationError, check_number
 
 Contacts = Literal["geoms", "bodies"]
 """How penetration is measured: every pair of collision meshes, or the deepest contact per body pair."""
@@ -54,6 +54,10 @@ class ValidateConfig:
     rest_limit: float = 0.05
 
     def __post_init__(self) -> None:
+        check_number(self.steps, "steps", at_least=2)  # both limits, at least
+        check_number(self.tolerance, "tolerance", above=0.0)
+        check_number(self.dynamics_steps, "dynamics_steps", at_least=1)
+        check_number(self.rest_limit, "rest_limit", above=0.0)
         if any(not 0.0 <= s <= 1.0 for s in self.states):
             raise ValidationError(f"articulation states {list(self.states)} are not fractions of the range",
                                   element="states", fix="use values between 0 (lower limit) and 1 (upper limit)")

@@ -85,16 +85,22 @@ def movable_joints(model) -> list[_Joint]:
 
 
 def _diagonal(model, data) -> float:
-    """Bounding-box diagonal of every mesh geom at the current pose, metres."""
+    """Bounding-box diagonal of every geom at the current pose, metres: a mesh by its vertices, a
+    primitive (box, sphere, cylinder...) by the corners of its own bounding box (``geom_aabb``)."""
     import mujoco
 
+    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], np.float64)
     points = []
     for g in range(model.ngeom):
-        if int(model.geom_type[g]) != int(mujoco.mjtGeom.mjGEOM_MESH):
-            continue
-        mesh = model.geom_dataid[g]
-        start, count = model.mesh_vertadr[mesh], model.mesh_vertnum[mesh]
-        verts = model.mesh_vert[start:start + count].astype(np.float64)
+        if int(model.geom_type[g]) == int(mujoco.mjtGeom.mjGEOM_MESH):
+            mesh = model.geom_dataid[g]
+            start, count = model.mesh_vertadr[mesh], model.mesh_vertnum[mesh]
+            verts = model.mesh_vert[start:start + count].astype(np.float64)
+        elif int(model.geom_type[g]) == int(mujoco.mjtGeom.mjGEOM_PLANE):
+            continue  # infinite
+        else:
+            box = model.geom_aabb[g].astype(np.float64)
+            verts = box[:3] + corners * box[3:]
         points.append(verts @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g])
     if not points:
         return 0.0
@@ -666,6 +672,9 @@ def validate_asset(folder: Path, config: ValidateConfig | None = None,
             except (ValueError, mujoco.FatalError) as exc:
                 raise ValidationError(f"the reference does not load in MuJoCo ({exc})", path=reference,
                                       fix="validate the reference on its own first") from exc
+        if model is not None and model.ngeom == 0:  # nothing to collide, see or simulate: not an asset
+            report.checks.append(Check("load_mujoco", False, f"{model.nbody} bodies and no geometry at all"))
+            model = None
         if model is not None:
             report.checks.append(Check("load_mujoco", True, f"{model.nbody} bodies, {model.njnt} joints, "
                                                              f"{model.ngeom} geoms"))
