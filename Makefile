@@ -79,6 +79,9 @@ bench: venv
 	done
 	$(BIN)/python benchmarks/bench_appearance.py --data $(SHARED) --out benchmarks/results/appearance.json
 	$(BIN)/python benchmarks/bench_categories.py --data $(SHARED) --out benchmarks/results/categories.json
+	$(BIN)/python benchmarks/correction_history.py --work work/bench-categories/Microwave/work \
+	  --object $(SHARED)/7304 --settings work/bench-categories/Microwave/defaults.toml --draws 12 \
+	  --out benchmarks/results/correction-history-7304.json
 	$(BIN)/python benchmarks/bench_sample_appearance.py --out benchmarks/results/sample-appearance.json \
 	  work/bench-categories/Bucket/out work/bench-categories/Laptop/out work/bench-categories/Faucet/out \
 	  work/bench-categories/Microwave/out work/bench-categories/Refrigerator/out work/bench-categories/Scissors/out
