@@ -244,3 +244,41 @@ def test_an_output_or_work_folder_under_a_file_is_one_line(dataset: Path, tmp_pa
     result = runner.invoke(app, ["ingest", str(dataset), "--category", "Box", "--work", str(blocker)])
     assert result.exit_code == 2 and "cannot write" in result.output, result.output
     assert blocker.read_text() == "x"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_interrupted_decompose_keeps_its_finished_pieces_and_resumes_to_the_same_record(tmp_path: Path, sig: int):
+    data = tmp_path / "ds"
+    assert runner.invoke(app, ["demo-data", str(data), "--category", "Scissors", "--count", "3"]).exit_code == 0
+    artiaug = str(Path(sys.executable).with_name("artiaug"))
+
+    def decompose(work: Path, cache: Path) -> subprocess.Popen:
+        env = {**os.environ, "ARTIAUG_CACHE": str(cache)}
+        assert subprocess.run([artiaug, "ingest", str(data), "--category", "Scissors", "--work", str(work)],
+                              env=env, capture_output=True).returncode == 0
+        return subprocess.Popen([artiaug, "decompose", "--work", str(work)], env=env, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+
+    clean = decompose(tmp_path / "clean", tmp_path / "c1")
+    assert clean.wait(timeout=600) == 0
+    run = decompose(tmp_path / "work", tmp_path / "c2")
+    pieces = tmp_path / "c2" / "pieces"
+    deadline = time.time() + 300
+    while run.poll() is None and time.time() < deadline and not list(pieces.glob("*.npz")):
+        time.sleep(0.05)  # interrupted once a first link's pieces are cached
+    if run.poll() is not None:
+        pytest.skip("decompose finished before it could be interrupted")
+    run.send_signal(sig)
+    stopped = time.time()
+    output, _ = run.communicate(timeout=60)
+    assert time.time() - stopped < 10, "waited for the queued links"
+    assert run.returncode == (143 if sig == signal.SIGTERM else 130), output
+    kept = len(list(pieces.glob("*.npz")))
+    assert kept >= 1 and not list(tmp_path.rglob("*.tmp"))
+    assert decompose(tmp_path / "work", tmp_path / "c2").wait(timeout=600) == 0
+    record = json.loads((tmp_path / "work" / "decompose.json").read_text())
+    assert sum(link["cached"] for link in record["links"]) >= kept
+    assert record["fingerprint"] == json.loads((tmp_path / "clean" / "decompose.json").read_text())["fingerprint"]
+    for made in sorted((tmp_path / "clean" / "pieces").glob("*.npz")):
+        with np.load(made) as a, np.load(tmp_path / "work" / "pieces" / made.name) as b:
+            assert a.files == b.files and all(np.array_equal(a[k], b[k]) for k in a.files), made.name
