@@ -256,3 +256,16 @@ def test_a_mimic_joint_is_read_with_a_warning(tmp_path: Path, caplog):
     folder = write_hinge(tmp_path / "o", HINGE_URDF.replace('<child link="lid"/>',
                                                             '<child link="lid"/><mimic joint="fix"/>'))
     assert load_object(folder).joints and "<mimic> is not supported" in caplog.text
+
+
+@pytest.mark.parametrize("record", ['{"category": "X"}', "{", '{"category": "X", "groups": 3}'],
+                         ids=["missing_keys", "truncated", "wrong_kind"])
+def test_a_damaged_ingest_record_names_the_stage_to_rerun(record: str, tmp_path: Path):
+    from typer.testing import CliRunner
+
+    from artiaug.cli import app
+
+    (tmp_path / "ingest.json").write_text(record)
+    result = CliRunner().invoke(app, ["decompose", "--work", str(tmp_path)])
+    assert result.exit_code == 2 and "artiaug ingest" in result.output, result.output
+    assert "Traceback" not in result.output

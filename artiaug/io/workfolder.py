@@ -112,16 +112,22 @@ def write_json(path: Path, payload: Any) -> Path:
     return atomic_file(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
+WRITERS = {INGEST_FILE: "ingest", DECOMPOSE_FILE: "decompose", TRAIN_FILE: "train", SYNC_FILE: "sync",
+           REPORT_FILE: "sample", SETTINGS_FILE: "augment", EVALUATION_FILE: "evaluate"}
+"""The command that writes each JSON artefact, named when one is missing or broken."""
+
+
 def read_json(path: Path) -> Any:
     """Read a JSON artefact; a missing or broken one names the stage to rerun."""
     path = Path(path)
+    stage = f"'artiaug {WRITERS[path.name]}'" if path.name in WRITERS else "the stage that writes it"
     if not path.is_file():
-        raise ArtiaugError("artefact is missing", path=path, fix="run the stage that writes it first")
+        raise ArtiaugError("artefact is missing", path=path, fix=f"run {stage} first")
     try:
         return json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
         raise ArtiaugError(f"artefact is not valid JSON ({exc})", path=path,
-                           fix="delete it and rerun the stage that writes it") from exc
+                           fix=f"delete it and rerun {stage}") from exc
 
 
 def current(record: Path, fingerprint: str, artefacts: Iterable[Path] = ()) -> dict | None:
