@@ -282,3 +282,22 @@ def test_interrupted_decompose_keeps_its_finished_pieces_and_resumes_to_the_same
     for made in sorted((tmp_path / "clean" / "pieces").glob("*.npz")):
         with np.load(made) as a, np.load(tmp_path / "work" / "pieces" / made.name) as b:
             assert a.files == b.files and all(np.array_equal(a[k], b[k]) for k in a.files), made.name
+
+
+def test_convert_writes_nothing_that_mujoco_cannot_load(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
+    from artiaug.stages import convert as convert_stage
+
+    write_hinge(tmp_path / "src")
+    seen: list[Path] = []
+
+    def refuses(urdf: Path):
+        seen.append(urdf)
+        raise ValueError("Error: mesh volume is too small")
+
+    monkeypatch.setattr(convert_stage, "load_mujoco", refuses)
+    with pytest.raises(ExportError, match="does not load in MuJoCo") as caught:
+        convert_stage.convert(tmp_path / "src", tmp_path / "out", collision="hull")
+    assert caught.value.path == (tmp_path / "out").resolve() and seen and seen[0].name == "mobility.urdf"
+    assert not (tmp_path / "out").exists() and not _staging(tmp_path)
+    monkeypatch.undo()
+    assert convert_stage.convert(tmp_path / "src", tmp_path / "out", collision="hull").is_dir()

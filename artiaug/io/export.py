@@ -19,6 +19,7 @@ import json
 import os
 import shutil
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -220,8 +221,12 @@ def _alive(pid: int) -> bool:
     return True
 
 
-def write_asset(sim: SimReadyAsset, out: Path, *, force: bool = False, provenance: dict | None = None) -> Path:
+def write_asset(sim: SimReadyAsset, out: Path, *, force: bool = False, provenance: dict | None = None,
+                check: Callable[[Path], None] | None = None) -> Path:
     """Write ``sim`` as the folder ``out``; refuses to replace an existing one unless ``force``.
+
+    ``check(folder)``, given, runs on the written folder before it takes ``out``'s place; what it raises
+    (an :class:`ArtiaugError`) leaves ``out`` as it was.
 
     The folder is staged beside ``out`` (``.OUT.<pid>.<random>.tmp``, removed however the write
     ends, and by the next write where a killed run left one) and renamed into place. Without
@@ -240,6 +245,8 @@ def write_asset(sim: SimReadyAsset, out: Path, *, force: bool = False, provenanc
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.{os.getpid()}.", suffix=".tmp", dir=out.parent))
     try:
         _write_folder(sim, staging / "asset", provenance or {})
+        if check is not None:
+            check(staging / "asset")
         if force and out.exists():
             os.replace(out, staging / "old")
         try:

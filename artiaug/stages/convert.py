@@ -11,9 +11,9 @@ from typing import Literal, get_args
 
 from artiaug.asset import Asset
 from artiaug.decompose.convex import DecomposeConfig
-from artiaug.errors import ArtiaugError
+from artiaug.errors import ArtiaugError, ExportError
 from artiaug.ingest import parts
-from artiaug.io.dataset import load_object
+from artiaug.io.dataset import URDF_NAME, load_object
 from artiaug.io.export import write_asset
 from artiaug.io.paths import keep_apart
 from artiaug.simready import Hull, SimReadyAsset, SimReadyConfig, make_sim_ready
@@ -21,6 +21,7 @@ from artiaug.stages import Progress
 from artiaug.stages.decompose import link_pieces, pieces_in_link_frames
 from artiaug.transforms import apply
 from artiaug.validate import AssetReport, Check, ValidateConfig, validate_asset
+from artiaug.validate.run import load_mujoco
 from artiaug.validate.trim import trim_limits, trim_record
 
 log = logging.getLogger(__name__)
@@ -76,7 +77,23 @@ def convert(object_dir: Path, out: Path, *, config: SimReadyConfig | None = None
         trimmed = asset.with_limits(limits)
         provenance["trimmed"] = trim_record(asset, trimmed)
         sim = replace(sim, asset=trimmed)
-    return write_asset(sim, out, force=force, provenance=provenance)
+    return write_asset(sim, out, force=force, provenance=provenance,
+                       check=lambda written: loads_in_mujoco(written, out))
+
+
+def loads_in_mujoco(folder: Path, name: Path) -> None:
+    """Raise :class:`ExportError` naming ``name`` unless MuJoCo compiles the URDF of ``folder`` (the
+    asset as written, before it takes ``name``'s place): ``convert`` reports success only for what a
+    simulator loads."""
+    import mujoco  # deferred, as validation defers it: the simulator loads only where a check runs
+
+    try:
+        load_mujoco(folder / URDF_NAME)
+    except (ValueError, mujoco.FatalError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ExportError(f"the written asset does not load in MuJoCo ({first})", path=name,
+                          fix="nothing was written; report the object, whose geometry passed every input check"
+                          ) from exc
 
 
 def body_links(asset: Asset, body: str) -> list[str]:
