@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +31,22 @@ def _files(folder: Path) -> dict[str, bytes]:
 
 def _staging(parent: Path) -> list[Path]:
     return list(parent.glob(".*.tmp"))
+
+
+def _interrupt(run: subprocess.Popen, sig: int, ready: Callable[[], bool], what: str) -> None:
+    """Send ``sig`` to ``run`` once ``ready()`` (skip the test if it finished first); check that it
+    stops within seconds with the shell's status for the signal and one line, no traceback."""
+    deadline = time.time() + 600
+    while run.poll() is None and time.time() < deadline and not ready():
+        time.sleep(0.05)
+    if run.poll() is not None:
+        pytest.skip(f"{what} finished before it could be interrupted")
+    run.send_signal(sig)
+    stopped = time.time()
+    output, _ = run.communicate(timeout=60)
+    assert time.time() - stopped < 10, "waited for the queued work"
+    assert run.returncode == (143 if sig == signal.SIGTERM else 130), output
+    assert "stopped" in output and "Traceback" not in output
 
 
 @pytest.fixture()
@@ -139,17 +156,8 @@ def test_interrupted_convert_stops_keeps_its_pieces_and_resumes_to_the_same_asse
     assert clean.returncode == 0, clean.stderr
     run = subprocess.Popen([*command, str(tmp_path / "out")], env=env, stdout=subprocess.PIPE,
                            stderr=subprocess.STDOUT, text=True)
-    deadline = time.time() + 120
-    while not (tmp_path / "cache").exists() and run.poll() is None and time.time() < deadline:
-        time.sleep(0.05)  # decomposition has begun once the cache folder exists
-    if run.poll() is not None:
-        pytest.skip("convert finished before it could be interrupted")
-    run.send_signal(sig)
-    stopped = time.time()
-    output, _ = run.communicate(timeout=60)
-    assert time.time() - stopped < 10, "waited for the queued links"
-    assert run.returncode == (143 if sig == signal.SIGTERM else 130), output
-    assert "stopped" in output and "Traceback" not in output
+    # decomposition has begun once the cache folder exists
+    _interrupt(run, sig, lambda: (tmp_path / "cache").exists(), "convert")
     assert not (tmp_path / "out").exists() and not _staging(tmp_path)
     again = subprocess.run([*command, str(tmp_path / "out")], env=env, capture_output=True, text=True)
     assert again.returncode == 0, again.stderr
@@ -218,14 +226,8 @@ def test_interrupted_augment_resumes_to_what_an_uninterrupted_run_delivers(tmp_p
     assert subprocess.run(command(tmp_path / "a"), env=env, capture_output=True).returncode == 0
     run = subprocess.Popen(command(tmp_path / "b"), env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                            text=True)
-    deadline = time.time() + 600
-    while run.poll() is None and time.time() < deadline and not list((tmp_path / "b" / "out").glob("*-00[0-9]")):
-        time.sleep(0.05)  # interrupted while sampling, once a first sample is delivered
-    assert run.poll() is None, "augment finished before it could be interrupted"
-    run.send_signal(sig)
-    output, _ = run.communicate(timeout=60)
-    assert run.returncode == (143 if sig == signal.SIGTERM else 130), output
-    assert "Traceback" not in output
+    # interrupted while sampling, once a first sample is delivered
+    _interrupt(run, sig, lambda: bool(list((tmp_path / "b" / "out").glob("*-00[0-9]"))), "augment")
     assert not [p for p in (tmp_path / "b").rglob("*.tmp")], "a staging file or folder was left"
     assert subprocess.run(command(tmp_path / "b"), env=env, capture_output=True).returncode == 0
 
@@ -263,16 +265,8 @@ def test_interrupted_decompose_keeps_its_finished_pieces_and_resumes_to_the_same
     assert clean.wait(timeout=600) == 0
     run = decompose(tmp_path / "work", tmp_path / "c2")
     pieces = tmp_path / "c2" / "pieces"
-    deadline = time.time() + 300
-    while run.poll() is None and time.time() < deadline and not list(pieces.glob("*.npz")):
-        time.sleep(0.05)  # interrupted once a first link's pieces are cached
-    if run.poll() is not None:
-        pytest.skip("decompose finished before it could be interrupted")
-    run.send_signal(sig)
-    stopped = time.time()
-    output, _ = run.communicate(timeout=60)
-    assert time.time() - stopped < 10, "waited for the queued links"
-    assert run.returncode == (143 if sig == signal.SIGTERM else 130), output
+    # interrupted once a first link's pieces are cached
+    _interrupt(run, sig, lambda: bool(list(pieces.glob("*.npz"))), "decompose")
     kept = len(list(pieces.glob("*.npz")))
     assert kept >= 1 and not list(tmp_path.rglob("*.tmp"))
     assert decompose(tmp_path / "work", tmp_path / "c2").wait(timeout=600) == 0
