@@ -124,8 +124,18 @@ def convex_parts(mesh: LinkMesh, max_pieces: int) -> list[np.ndarray] | None:
 
     if len(mesh.faces) < 4:
         return None
-    parts = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False).split(only_watertight=False, repair=False)
-    if len(parts) > max_pieces or not all(part.is_convex for part in parts):
+    surface = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
+    # the cheap tests first, on labels alone: a dataset link is thousands of open fragments, and building
+    # each as a mesh of its own cost seconds a link
+    labels = trimesh.graph.connected_component_labels(surface.face_adjacency, node_count=len(mesh.faces))
+    if labels.max() + 1 > max_pieces:
+        return None
+    _, uses = np.unique(np.column_stack([labels[surface.edges_face], surface.edges_sorted]), axis=0,
+                        return_counts=True)
+    if (uses != 2).any():  # a part with an edge not shared by exactly two of its faces is open
+        return None
+    parts = surface.split(only_watertight=False, repair=False)
+    if not all(part.is_convex for part in parts):
         return None
     return [np.asarray(part.vertices, np.float64) for part in parts]
 
