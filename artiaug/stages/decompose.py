@@ -64,13 +64,10 @@ class LinkPieces:
     mesh: LinkMesh = field(repr=False)
 
 
-def _run_coacd(job: tuple[int, LinkMesh, DecomposeConfig, float]) -> tuple[int, list[Hull], float]:
-    """One link's pieces (its index in the queue, its mesh, the settings, the object's diagonal in
-    metres) -> the index, the pieces and the seconds they took."""
-    index, mesh, config, diagonal = job
+def _run_coacd(mesh: LinkMesh, config: DecomposeConfig, diagonal: float) -> tuple[list[Hull], float]:
     start = time.perf_counter()
     pieces = decompose_mesh(mesh, config, diagonal)
-    return index, pieces, time.perf_counter() - start
+    return pieces, time.perf_counter() - start
 
 
 def link_pieces(assets: list[Asset], config: DecomposeConfig, jobs: int | None = None,
@@ -103,22 +100,22 @@ def link_pieces(assets: list[Asset], config: DecomposeConfig, jobs: int | None =
     todo.sort(key=lambda t: -len(t[4].faces))
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo)))
 
-    def finish(index: int, pieces: list[Hull], seconds: float) -> None:
-        asset, name, _, key, mesh = todo[index]
+    def finish(item: tuple[Asset, str, float, str, LinkMesh], pieces: list[Hull], seconds: float) -> None:
+        asset, name, _, key, mesh = item
         write_cached(key, pieces)
         done.append(LinkPieces(asset.object_id, name, len(mesh.faces), pieces, seconds, False, key, mesh))
         if progress:
             progress(f"{asset.object_id}/{name}")
 
-    queue = [(i, item[4], config, item[2]) for i, item in enumerate(todo)]
     if jobs == 1:
-        for job in queue:
-            finish(*_run_coacd(job))
+        for item in todo:
+            finish(item, *_run_coacd(item[4], config, item[2]))
     elif todo:
         pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
         try:
-            for future in as_completed([pool.submit(_run_coacd, job) for job in queue]):
-                finish(*future.result())
+            futures = {pool.submit(_run_coacd, item[4], config, item[2]): item for item in todo}
+            for future in as_completed(futures):
+                finish(futures[future], *future.result())
         except BaseException:  # an interrupt or a failed link: stop now, not after the queued links
             pool.shutdown(wait=False, cancel_futures=True)
             for worker in multiprocessing.active_children():
