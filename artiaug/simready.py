@@ -7,14 +7,17 @@ frame given by the caller; nothing here reads or writes files.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, replace
 
 import numpy as np
 import trimesh
 
-from artiaug.asset import Asset, SurfaceMesh
+from artiaug.asset import Asset, SurfaceMesh, Visual
 from artiaug.errors import check_number
 from artiaug.transforms import apply, invert
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -219,19 +222,32 @@ class SimReadyAsset:
 def make_sim_ready(asset: Asset, config: SimReadyConfig,
                    collisions: dict[str, list[Hull]] | None = None) -> SimReadyAsset:
     """Collision hulls (one per visual mesh unless ``collisions`` is given, in link frames),
-    inertials, and visuals in link frames with planar ones given a back sheet."""
+    inertials, and visuals in link frames with planar ones given a back sheet.
+
+    A planar visual so small that no sheet within the object's diagonal would give it MuJoCo's
+    least volume (under 1e-12 m^2 on a 1 m object: no pixel of any render) is left out with a
+    warning, rather than given a sheet far outside the object."""
     diagonal = asset.bbox_diagonal()
     collisions = collisions if collisions is not None else visual_hulls(asset, config)
     frames = asset.link_transforms()
     visuals: dict[str, list[SurfaceMesh]] = {}
+    kept: dict[str, list[Visual]] = {}
     for name, link in asset.links.items():
         to_link = invert(frames[name])
-        visuals[name] = []
-        for v in link.visuals:
+        visuals[name], kept[name] = [], []
+        for i, v in enumerate(link.visuals):
             mesh = v.mesh.transformed(to_link)
             if needs_back_sheet(mesh, 1e-9 * diagonal):
-                mesh = with_back_sheet(mesh, back_sheet_offset(mesh, diagonal, config))
+                offset = back_sheet_offset(mesh, diagonal, config)
+                if offset > diagonal:
+                    log.warning("%s: link '%s' visual %d: too small to be given a volume MuJoCo accepts; it is "
+                                "left out", v.source or asset.object_id, name, i)
+                    continue
+                mesh = with_back_sheet(mesh, offset)
             visuals[name].append(mesh)
+            kept[name].append(v)
+    if any(len(kept[n]) < len(link.visuals) for n, link in asset.links.items()):
+        asset = replace(asset, links={n: replace(link, visuals=kept[n]) for n, link in asset.links.items()})
     inertials = {name: inertial(collisions.get(name, []), config) for name in asset.links}
     return SimReadyAsset(asset, collisions, inertials, visuals)
 

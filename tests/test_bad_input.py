@@ -2,6 +2,7 @@
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from artiaug.asset import Asset, Joint, Link
@@ -112,8 +113,6 @@ def test_mixed_kinematic_structures_are_grouped_not_crashed_on(tmp_path: Path):
 
 
 def test_assets_with_different_structures_cannot_be_matched():
-    import numpy as np
-
     a = Asset("a", {"r": Link("r"), "c": Link("c")}, [Joint("j", "revolute", "r", "c", np.eye(4), lower=-1)])
     b = Asset("b", {"r": Link("r"), "c": Link("c")}, [Joint("j", "prismatic", "r", "c", np.eye(4), lower=-1)])
     assert len(build_groups([a, b])) == 2
@@ -167,8 +166,6 @@ def test_a_limit_without_lower_or_upper_is_an_error_not_a_locked_joint(tmp_path:
 
 
 def test_a_joint_with_an_empty_range_is_read_as_fixed_where_it_is_locked(tmp_path: Path, caplog):
-    import numpy as np
-
     from artiaug.io.dataset import load_object
 
     moving = load_object(write_hinge(tmp_path / "a"))
@@ -248,6 +245,23 @@ def test_a_visual_with_no_area_is_left_out_with_a_warning(tmp_path: Path, caplog
     from artiaug.validate import validate_asset
 
     assert validate_asset(out).passed
+
+
+def test_a_microscopic_flat_visual_is_left_out_not_given_a_far_back_sheet(tmp_path: Path, caplog):
+    """A triangle of 0.1 um has an area, but no back sheet within the object reaches MuJoCo's least volume."""
+    import trimesh
+
+    from artiaug.validate import validate_asset
+
+    folder = write_hinge(tmp_path / "o", HINGE_URDF.replace(
+        "</link>", '<visual><geometry><mesh filename="textured_objs/speck.obj"/></geometry></visual></link>', 1))
+    (folder / "textured_objs" / "speck.obj").write_text("v 0 0 0\nv 1e-7 0 0\nv 0 1e-7 0\nf 1 2 3\n")
+    out = convert(folder, tmp_path / "out", collision="hull")
+    assert "too small to be given a volume" in caplog.text
+    assert validate_asset(out).passed
+    reach = max(float(np.abs(trimesh.load(p, force="mesh", process=False).vertices).max())
+                for p in (out / "textured_objs").glob("*-visual-*.obj"))
+    assert reach < 1.0
 
 
 def test_a_mimic_joint_is_read_with_a_warning(tmp_path: Path, caplog):

@@ -70,6 +70,7 @@ def convert(object_dir: Path, out: Path, *, config: SimReadyConfig | None = None
         if refine is not None:
             sim, provenance["refined"] = _refine(asset, sim, pieces, config, refine, validate_config, jobs)
     if trim:
+        asset = sim.asset  # without the visuals that could not be made loadable
         frames = asset.link_transforms()
         hulls = [(Hull(apply(frames[name], h.vertices), h.faces), name) for name, found in sim.collisions.items()
                  for h in found]
