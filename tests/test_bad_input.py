@@ -264,6 +264,21 @@ def test_a_microscopic_flat_visual_is_left_out_not_given_a_far_back_sheet(tmp_pa
     assert reach < 1.0
 
 
+def test_an_asset_whose_joint_moves_beyond_its_file_limits_in_mujoco_fails(tmp_path: Path):
+    """MuJoCo reads an empty range (lower == upper) as no limit at all, so the joint turns freely."""
+    from artiaug.validate import validate_asset
+
+    out = convert(write_hinge(tmp_path / "o"), tmp_path / "out", collision="hull")
+    loaded = next(c for c in validate_asset(out).checks if c.name == "load_mujoco")
+    assert loaded.passed and "limits as in the file" in loaded.detail
+    urdf = out / "mobility.urdf"
+    urdf.write_text(urdf.read_text().replace('lower="-1.5" upper="0.0"', 'lower="0" upper="0"'))
+    report = validate_asset(out)
+    loaded = next(c for c in report.checks if c.name == "load_mujoco")
+    assert not report.passed and not loaded.passed
+    assert "joint 'hinge' moves freely in MuJoCo" in loaded.detail and "make it fixed" in loaded.detail
+
+
 def test_a_mimic_joint_is_read_with_a_warning(tmp_path: Path, caplog):
     from artiaug.io.dataset import load_object
 

@@ -13,10 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
+from artiaug.asset import Joint
 from artiaug.errors import ValidationError
 from artiaug.io.dataset import URDF_NAME
+from artiaug.io.urdf import parse_xml, read_joints
 from artiaug.validate.pybullet_check import load_pybullet
-from artiaug.validate.report import AssetReport, Check, Penetration, ValidateConfig
+from artiaug.validate.report import AssetReport, Check, Penetration, ValidateConfig, limit_mismatch
 from artiaug.validate.sapien_check import load_sapien
 
 
@@ -82,6 +84,30 @@ def movable_joints(model) -> list[_Joint]:
         out.append(_Joint(model.joint(j).name, int(model.jnt_qposadr[j]), int(model.jnt_dofadr[j]), lo, hi,
                           continuous=not limited and jtype == hinge))
     return out
+
+
+def limits_as_filed(model, filed: list[Joint], tolerance: float = 1e-6) -> list[str]:
+    """How the joints MuJoCo compiled into ``model`` move otherwise than the file's joints ``filed``
+    allow: a limited joint compiled without its limits or with others, a joint the file locks (an
+    empty range, read as fixed) that MuJoCo lets turn; empty where every joint moves as filed."""
+    import mujoco
+
+    compiled = {model.joint(j).name: j for j in range(model.njnt)
+                if int(model.jnt_type[j]) in (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))}
+    problems = []
+    for joint in filed:
+        j = compiled.get(joint.name)
+        if j is None:
+            continue
+        if joint.type == "fixed":
+            problems.append(f"joint '{joint.name}' moves freely in MuJoCo, which reads an empty range as no limit; "
+                            "the file locks it (give it a range, or make it fixed)")
+        elif joint.limited and not model.jnt_limited[j]:
+            problems.append(f"joint '{joint.name}' has no limits in MuJoCo, "
+                            f"file [{joint.lower:.4g}, {joint.upper:.4g}]")
+        elif joint.limited and (mismatch := limit_mismatch(joint, *map(float, model.jnt_range[j]), tolerance)):
+            problems.append(mismatch)
+    return problems
 
 
 def _diagonal(model, data) -> float:
@@ -676,8 +702,9 @@ def validate_asset(folder: Path, config: ValidateConfig | None = None,
             report.checks.append(Check("load_mujoco", False, f"{model.nbody} bodies and no geometry at all"))
             model = None
         if model is not None:
-            report.checks.append(Check("load_mujoco", True, f"{model.nbody} bodies, {model.njnt} joints, "
-                                                             f"{model.ngeom} geoms"))
+            moved = limits_as_filed(model, read_joints(parse_xml(urdf), urdf))
+            report.checks.append(Check("load_mujoco", not moved, "; ".join(moved) or (
+                f"{model.nbody} bodies, {model.njnt} joints, {model.ngeom} geoms, limits as in the file")))
             data = mujoco.MjData(model)
             mujoco.mj_kinematics(model, data)
             report.diagonal = _diagonal(model, data)
