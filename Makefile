@@ -34,6 +34,7 @@ bench: venv
 	$(BIN)/python benchmarks/bench_deform.py --data $(SHARED) --seed 1 --out benchmarks/results/deform-seed1.json
 	$(BIN)/python benchmarks/bench_augment.py --data $(SHARED) --out benchmarks/results/augment.json
 	$(BIN)/python benchmarks/bench_originals.py --data $(SHARED) --out benchmarks/results/originals.json
+	$(BIN)/python benchmarks/bench_load.py --out benchmarks/results/load.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --seed 1 --out benchmarks/results/correct.json
 	# the form check, on (it is off by default)
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --seed 1 --categories Scissors,Laptop,Bucket --demo "" \

@@ -21,7 +21,7 @@ import numpy as np
 import typer
 from rich.console import Console
 from rich.logging import RichHandler
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from artiaug.errors import ArtiaugError
@@ -97,21 +97,29 @@ def _command(fn: Callable[..., Any]) -> Callable[..., Any]:
     return wrapper
 
 
+class _Step:
+    """The callback of :func:`_progress`: called, it marks the start of the next item; :meth:`note` only
+    says what the current item is doing."""
+
+    def __init__(self, bar: Progress, task: TaskID) -> None:
+        self.bar, self.task, self.first = bar, task, True
+
+    def __call__(self, item: str) -> None:
+        if not self.first:
+            self.bar.advance(self.task)
+        self.first = False
+        self.bar.update(self.task, item=item)
+
+    def note(self, what: str) -> None:
+        self.bar.update(self.task, item=what)
+
+
 @contextmanager
-def _progress(label: str, total: int | None) -> Iterator[Callable[[str], None]]:
+def _progress(label: str, total: int | None) -> Iterator[_Step]:
     """A transient progress bar; the yielded callback marks the start of the next item."""
     with Progress(TextColumn(f"{label} [bold]{{task.fields[item]}}"), BarColumn(), MofNCompleteColumn(),
                   TimeElapsedColumn(), console=console, transient=True) as bar:
-        task = bar.add_task(label, total=total, item="")
-        first = [True]
-
-        def step(item: str) -> None:
-            if not first[0]:
-                bar.advance(task)
-            first[0] = False
-            bar.update(task, item=item)
-
-        yield step
+        yield _Step(bar, bar.add_task(label, total=total, item=""))
 
 
 @app.command()
@@ -233,9 +241,11 @@ def convert(
     decompose = load_settings(str(read_meta(object_dir).get("model_cat", "")), settings).decompose
     decompose = replace(decompose, threshold=decompose.threshold if threshold is None else threshold,
                         max_pieces=max_pieces or decompose.max_pieces)
-    out = convert_stage.convert(object_dir, out_dir, config=SimReadyConfig(density=density), force=force,
-                                collision=collision, decompose_config=decompose,
-                                refine=convert_stage.FINE_PIECES if refine else None, trim=trim_limits)
+    with _progress("convert", None) as step:
+        out = convert_stage.convert(object_dir, out_dir, config=SimReadyConfig(density=density), force=force,
+                                    collision=collision, decompose_config=decompose,
+                                    refine=convert_stage.FINE_PIECES if refine else None, trim=trim_limits,
+                                    progress=step.note)
     console.print(f"wrote {out}")
 
 
@@ -265,7 +275,7 @@ def validate(
     config = ValidateConfig(steps=steps, tolerance=tolerance, pybullet=pybullet, sapien=sapien, contacts=contacts,
                             others=others)
     with _progress("validate", len(asset_dirs)) as step:
-        reports = convert_stage.validate(asset_dirs, config, progress=step, reference=reference)
+        reports = convert_stage.validate(asset_dirs, config, progress=step, reference=reference, detail=step.note)
     table = Table(title=f"{sum(r.passed for r in reports)}/{len(reports)} assets pass")
     for col in ("asset", "result", "worst new penetration", "at rest", "APD x10^2", "detail"):
         table.add_column(col)

@@ -49,11 +49,13 @@ def test_extra_articulation_states_join_the_sweep_contexts():
     a = _Joint("a", 0, 0, -1.0, 1.0, False)
     b = _Joint("b", 1, 1, 0.0, 2.0, False)
     c = _Joint("c", 2, 2, 0.0, 4.0, False)
-    plain = dict(_contexts([a, b, c], a, ValidateConfig()))
-    extra = dict(_contexts([a, b, c], a, ValidateConfig(states=(0.5,))))
+    plain = dict(_contexts([a, b, c], a, ValidateConfig(), [b, c]))
+    extra = dict(_contexts([a, b, c], a, ValidateConfig(states=(0.5,)), [b, c]))
     assert set(plain) < set(extra)
     assert extra["b=0.5"] == {1: 1.0} and extra["others=0.5"] == {1: 1.0, 2: 2.0}
-    assert dict(_contexts([a, b, c], a, ValidateConfig(states=(0.5,), others="rest"))) == {"rest": {}}
+    assert dict(_contexts([a, b, c], a, ValidateConfig(states=(0.5,), others="rest"), [b, c])) == {"rest": {}}
+    near = dict(_contexts([a, b, c], a, ValidateConfig(), [c]))  # b is not among a's neighbours
+    assert "b=lower" not in near and "c=lower" in near and near["others=lower"] == {1: 0.0, 2: 0.0}
 
 
 def _reference(limits: np.ndarray) -> Reference:

@@ -187,3 +187,59 @@ def test_a_folder_rewritten_in_place_is_validated_as_it_now_is(tmp_path: Path):
     write(-0.04)  # the lid now sits 4 cm into the body at rest and so through it as it swings
     report = validate_asset(folder, config)
     assert report.rest_contacts and max(report.rest_contacts.values()) > 0.05
+
+
+def _chain(folder: Path, joints: int) -> Path:
+    """A snake of ``joints`` + 1 boxes 0.08 m long, 0.1 m apart, each turning +-0.3 rad on the end of the last,
+    clear of each other over every range."""
+    (folder / "textured_objs").mkdir(parents=True)
+    (folder / "textured_objs" / "box.obj").write_text(
+        "v 0 -0.5 -0.5\nv 1 -0.5 -0.5\nv 1 0.5 -0.5\nv 0 0.5 -0.5\nv 0 -0.5 0.5\nv 1 -0.5 0.5\nv 1 0.5 0.5\n"
+        "v 0 0.5 0.5\nf 1 4 3 2\nf 5 6 7 8\nf 1 2 6 5\nf 2 3 7 6\nf 3 4 8 7\nf 4 1 5 8\n")
+    links = "".join(f'<link name="link_{k}"><visual><origin xyz="0.01 0 0"/><geometry><mesh '
+                    f'filename="textured_objs/box.obj" scale="0.08 0.02 0.02"/></geometry></visual></link>'
+                    for k in range(joints + 1))
+    hinges = "".join(f'<joint name="joint_{k}" type="revolute"><origin xyz="0.1 0 0"/>'
+                     f'<axis xyz="0 0 1"/><parent link="link_{k}"/><child link="link_{k + 1}"/>'
+                     '<limit lower="-0.3" upper="0.3" effort="1" velocity="1"/></joint>' for k in range(joints))
+    (folder / "mobility.urdf").write_text(f'<?xml version="1.0"?><robot name="chain">{links}{hinges}</robot>')
+    (folder / "meta.json").write_text('{"model_cat": "Chain"}')
+    return folder
+
+
+def test_a_long_chain_is_swept_against_its_nearest_joints_and_driven_to_every_limit(tmp_path: Path):
+    """A joint's sweep sets alone at their limits only the joints nearest it, so the sweep's cost grows with
+    the joints and not their square; the driven dynamics reach every limit of a chain whose first joint
+    carries all the others (computed torque: each joint follows at the same bandwidth)."""
+    from artiaug.validate.run import movable_joints, neighbours, sweep_states
+
+    out = convert(_chain(tmp_path / "c", 14), tmp_path / "out", collision="hull")
+    model = load_mujoco(out / "mobility.urdf")
+    joints = movable_joints(model)
+    near = neighbours(model, joints, 8)
+    assert [o.name for o in near["joint_7"]] == [f"joint_{k}" for k in range(3, 12) if k != 7]
+    assert [o.name for o in near["joint_0"]] == [f"joint_{k}" for k in range(1, 9)]
+    config = ValidateConfig(pybullet=False)
+    per_joint = 1 + 2 * 8 + 2  # at rest, 8 neighbours at each limit, all the others at each limit
+    assert sweep_states(model, config) == 14 * per_joint * config.steps
+    assert sweep_states(model, dataclasses.replace(config, neighbours=13)) == 14 * (1 + 2 * 13 + 2) * config.steps
+    notes: list[str] = []
+    report = validate_asset(out, config, progress=notes.append)
+    assert report.passed, report.summary()
+    assert "sweeping joint_13" in notes and "driving joint_0" in notes and "driving joint_13" in notes
+
+
+def test_a_few_joints_are_each_swept_against_all_the_others(tmp_path: Path):
+    from artiaug.validate.run import movable_joints, neighbours
+
+    out = convert(_chain(tmp_path / "c", 4), tmp_path / "out", collision="hull")
+    model = load_mujoco(out / "mobility.urdf")
+    near = neighbours(model, movable_joints(model), 8)
+    assert {j: [o.name for o in n] for j, n in near.items()} == {
+        f"joint_{k}": [f"joint_{o}" for o in range(4) if o != k] for k in range(4)}
+
+
+def test_convert_tells_its_progress(tmp_path: Path):
+    notes: list[str] = []
+    convert(write_hinge(tmp_path / "o"), tmp_path / "out", collision="hull", progress=notes.append)
+    assert notes[0] == "reading" and "hulls" in notes and notes[-1] == "writing"

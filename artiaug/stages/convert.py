@@ -41,7 +41,7 @@ FINE_PIECES = DecomposeConfig(threshold=0.02, max_pieces=64)
 def convert(object_dir: Path, out: Path, *, config: SimReadyConfig | None = None, force: bool = False,
             collision: str = "pieces", decompose_config: DecomposeConfig | None = None,
             refine: DecomposeConfig | None = FINE_PIECES, validate_config: ValidateConfig | None = None,
-            jobs: int | None = None, trim: bool = False) -> Path:
+            jobs: int | None = None, trim: bool = False, progress: Progress | None = None) -> Path:
     """Ingest one object folder and write it back, shape unchanged, as a sim-ready folder.
 
     ``collision`` is ``pieces`` (convex pieces of each link, from the cache or
@@ -51,25 +51,31 @@ def convert(object_dir: Path, out: Path, *, config: SimReadyConfig | None = None
     with ``refine``, since coarse pieces bridge gaps that the meshes keep open.
     With ``trim``, joints whose sweep still penetrates have their limits trimmed
     to where contact begins (:func:`~artiaug.validate.trim.trim_limits`); ``meta.json``
-    records what each gave up.
+    records what each gave up. ``progress`` is told what it is doing (``decomposing lid``).
     """
+    note = progress or (lambda what: None)
     if collision not in COLLISION_MODES:
         raise ArtiaugError(f"unknown collision mode '{collision}'", element="--collision",
                            fix=f"use one of {', '.join(COLLISION_MODES)}")
     keep_apart(out, "OUT_DIR", {"OBJECT_DIR": object_dir})
+    note("reading")
     asset = load_object(object_dir)
     config = config or SimReadyConfig()
     provenance: dict = {"stage": "convert", "source": str(Path(object_dir).resolve()), "collision": collision}
     if collision == "hull":
+        note("hulls")
         sim = make_sim_ready(asset, config)
     else:
         decompose_config = decompose_config or DecomposeConfig()
-        pieces = {lp.link: lp.pieces for lp in link_pieces([asset], decompose_config, jobs)}
+        note("decomposing")
+        pieces = {lp.link: lp.pieces for lp in link_pieces([asset], decompose_config, jobs,
+                                                          progress=lambda link: note(f"decomposed {link}"))}
         provenance["decompose"] = asdict(decompose_config)
         sim = make_sim_ready(asset, config, collisions=pieces_in_link_frames(asset, pieces))
         if refine is not None:
-            sim, provenance["refined"] = _refine(asset, sim, pieces, config, refine, validate_config, jobs)
+            sim, provenance["refined"] = _refine(asset, sim, pieces, config, refine, validate_config, jobs, note)
     if trim:
+        note("trimming limits")
         asset = sim.asset  # without the visuals that could not be made loadable
         frames = asset.link_transforms()
         hulls = [(Hull(apply(frames[name], h.vertices), h.faces), name) for name, found in sim.collisions.items()
@@ -78,6 +84,7 @@ def convert(object_dir: Path, out: Path, *, config: SimReadyConfig | None = None
         trimmed = asset.with_limits(limits)
         provenance["trimmed"] = trim_record(asset, trimmed)
         sim = replace(sim, asset=trimmed)
+    note("writing")
     return write_asset(sim, out, force=force, provenance=provenance,
                        check=lambda written: loads_in_mujoco(written, out))
 
@@ -107,33 +114,39 @@ def body_links(asset: Asset, body: str) -> list[str]:
 
 def _refine(asset: Asset, sim: SimReadyAsset, pieces: dict[str, list[Hull]], config: SimReadyConfig,
             fine: DecomposeConfig, validate_config: ValidateConfig | None,
-            jobs: int | None) -> tuple[SimReadyAsset, dict]:
+            jobs: int | None, note: Progress) -> tuple[SimReadyAsset, dict]:
     """``sim`` (collision from ``pieces``) swept; if a body pair fails, the asset again with the
     links of every failing pair decomposed with ``fine``. Returns the asset and a record."""
     with tempfile.TemporaryDirectory(prefix="artiaug-refine-") as tmp:
-        report = validate_asset(write_asset(sim, Path(tmp) / "asset"), validate_config)
+        report = validate_asset(write_asset(sim, Path(tmp) / "asset"), validate_config, progress=note)
     links = sorted({name for p in report.failures for body in (p.body_a, p.body_b)
                     for name in body_links(asset, body) if pieces.get(name)})
     if not links:
         return sim, {}
     log.info("%s: %s penetrate with the default pieces; decomposing %s finer", asset.object_id,
              ", ".join(f"{p.body_a}|{p.body_b}" for p in report.failures), ", ".join(links))
-    finer = {lp.link: lp.pieces for lp in link_pieces([asset], fine, jobs, only=set(links))}
+    note("decomposing finer")
+    finer = {lp.link: lp.pieces for lp in link_pieces([asset], fine, jobs, only=set(links),
+                                                      progress=lambda link: note(f"decomposed {link} finer"))}
     refined = make_sim_ready(asset, config, collisions=pieces_in_link_frames(asset, {**pieces, **finer}))
     return refined, {"links": links, "decompose": asdict(fine),
                      "failures": [f"{p.body_a}|{p.body_b} {p.fraction:.2%}" for p in report.failures]}
 
 
 def validate(folders: Iterable[Path], config: ValidateConfig | None = None,
-             progress: Progress | None = None, reference: Path | None = None) -> list[AssetReport]:
+             progress: Progress | None = None, reference: Path | None = None,
+             detail: Progress | None = None) -> list[AssetReport]:
     """Validate each folder (against ``reference``, see :func:`validate_asset`); a folder that cannot be
-    validated at all is a failed report."""
+    validated at all is a failed report. ``progress`` is told of each folder, ``detail`` of what is
+    being checked in it (``7304: sweeping joint_1``)."""
     reports = []
     for folder in folders:
+        name = Path(folder).name
         if progress:
-            progress(Path(folder).name)
+            progress(name)
+        note = (lambda what, name=name: detail(f"{name}: {what}")) if detail else None
         try:
-            reports.append(validate_asset(Path(folder), config, reference=reference))
+            reports.append(validate_asset(Path(folder), config, reference=reference, progress=note))
         except ArtiaugError as exc:
             report = AssetReport(path=str(folder))
             report.checks.append(Check("load_mujoco", False, str(exc)))

@@ -38,6 +38,10 @@ class ValidateConfig:
             combination of states makes (an eyeglasses' two legs both folded) fails, and
             trimming gives up range on one of its joints; ``rest`` sweeps each joint with the
             others at rest only, so such a contact is left out, and every range is kept.
+        neighbours: with ``others`` ``limits``, the other joints set alone at their limits while one
+            sweeps are the ``neighbours`` whose moving parts lie nearest the swept one's at rest (all of
+            them where there are no more), so the sweeps cost grows with the joints, not their square.
+            A part far from the swept one changes nothing it can touch.
         rest_limit: without a reference, the rest check fails a body pair penetrating deeper
             than this share of the diagonal at rest (the 61 shared originals reach 2.9%, as
             hinge barrels sit in their knuckles; a part buried in another goes deeper).
@@ -51,6 +55,7 @@ class ValidateConfig:
     contacts: Contacts = "geoms"
     states: tuple[float, ...] = ()
     others: Others = "limits"
+    neighbours: int = 8
     rest_limit: float = 0.05
 
     def __post_init__(self) -> None:
@@ -58,6 +63,7 @@ class ValidateConfig:
         check_number(self.tolerance, "tolerance", above=0.0)
         check_number(self.dynamics_steps, "dynamics_steps", at_least=1)
         check_number(self.rest_limit, "rest_limit", above=0.0)
+        check_number(self.neighbours, "neighbours", at_least=0)
         if any(not 0.0 <= s <= 1.0 for s in self.states):
             raise ValidationError(f"articulation states {list(self.states)} are not fractions of the range",
                                   element="states", fix="use values between 0 (lower limit) and 1 (upper limit)")

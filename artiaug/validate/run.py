@@ -243,10 +243,59 @@ class _Baseline:
         return self.bodies[key] if pair[0] in touching and pair[1] in touching else 0.0
 
 
-def _contexts(joints: list[_Joint], swept: _Joint, config: ValidateConfig) -> list[tuple[str, dict[int, float]]]:
-    """States of the other joints for one sweep: at rest; with ``config.others`` ``limits``, also each one
-    alone at each limit (and at each of ``config.states``, fractions of its range), all at each limit
-    (and state)."""
+def _body_boxes(model, qpos: np.ndarray) -> np.ndarray:
+    """(nbody, 2, 3) world bounding box (lower, upper corner) of each body's own collision geoms in state
+    ``qpos``, metres; a body with none has its subtree's, or its origin where that has none either (the
+    world body's box is never used)."""
+    import mujoco
+
+    data = mujoco.MjData(model)
+    data.qpos[:] = qpos
+    mujoco.mj_kinematics(model, data)
+    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64)
+    boxes = np.full((model.nbody, 2, 3), [[np.inf], [-np.inf]])
+    for g in range(model.ngeom):
+        box = model.geom_aabb[g].astype(np.float64)
+        points = (box[:3] + corners * box[3:]) @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g]
+        b = int(model.geom_bodyid[g])
+        boxes[b] = [np.minimum(boxes[b, 0], points.min(0)), np.maximum(boxes[b, 1], points.max(0))]
+    for b in range(model.nbody - 1, 0, -1):  # children come after their parents
+        if not np.isfinite(boxes[b]).all():
+            kids = [c for c in range(b + 1, model.nbody) if model.body_parentid[c] == b and np.isfinite(boxes[c]).all()]
+            if kids:
+                boxes[b] = [np.min([boxes[c, 0] for c in kids], 0), np.max([boxes[c, 1] for c in kids], 0)]
+            else:  # nothing to collide below it: the body's origin
+                boxes[b] = [data.xpos[b], data.xpos[b]]
+    return boxes
+
+
+def neighbours(model, joints: list[_Joint], count: int) -> dict[str, list[_Joint]]:
+    """For each joint, the ``count`` other limited joints whose moving bodies lie nearest its own at rest
+    (distance between their bounding boxes; all of them where there are no more), in model order."""
+    limited = [j for j in joints if not j.continuous]
+    if len(limited) <= count + 1:
+        return {j.name: [o for o in limited if o is not j] for j in joints}
+    rest = model.qpos0.copy()
+    for j in joints:
+        rest[j.qpos] = j.rest
+    boxes = _body_boxes(model, rest)
+    body = {j.name: int(model.jnt_bodyid[model.joint(j.name).id]) for j in joints}
+    out = {}
+    for j in joints:
+        a = boxes[body[j.name]]
+        gap = {o.name: float(np.linalg.norm(np.maximum(0.0, np.maximum(a[0] - boxes[body[o.name], 1],
+                                                                      boxes[body[o.name], 0] - a[1]))))
+               for o in limited if o is not j}
+        nearest = set(sorted(gap, key=lambda n: gap[n])[:count])
+        out[j.name] = [o for o in limited if o.name in nearest]
+    return out
+
+
+def _contexts(joints: list[_Joint], swept: _Joint, config: ValidateConfig, near: list[_Joint]
+              ) -> list[tuple[str, dict[int, float]]]:
+    """States of the other joints for one sweep: at rest; with ``config.others`` ``limits``, also each of
+    the ``near`` ones (:func:`neighbours`) alone at each limit (and at each of ``config.states``, fractions
+    of its range), and all the others together at each limit (and state)."""
     if config.others == "rest":
         return [("rest", {})]
     states = config.states
@@ -257,7 +306,7 @@ def _contexts(joints: list[_Joint], swept: _Joint, config: ValidateConfig) -> li
         return j.lower + s * (j.upper - j.lower)
 
     contexts: list[tuple[str, dict[int, float]]] = [("rest", {})]
-    for j in others:
+    for j in near:
         contexts.extend((f"{j.name}={label}", {j.qpos: value(j, s)}) for label, s in levels)
     if len(others) > 1:
         contexts.extend((f"others={label}", {o.qpos: value(o, s) for o in others}) for label, s in levels)
@@ -272,18 +321,28 @@ class Excess:
         contact: the contact.
         allowance: metres it may reach: its sweep's rest depth (a sweep state), or the
             reference's depth of the same pair in the same starting pose (a starting pose).
-        qpos: (nq,) the state.
+        base: (nq,) the sweep's starting pose, shared by every excess of the sweep, so that an object
+            with contacts in many states does not hold a state for each.
+        at: the qpos address of the swept joint.
         joint: the swept joint; ``value`` its value; ``context`` the other joints' state.
         start: True for a sweep's starting pose measured against the reference.
     """
 
     contact: Contact
     allowance: float
-    qpos: np.ndarray
+    base: np.ndarray
+    at: int
     joint: str
     value: float
     context: str
     start: bool = False
+
+    @property
+    def qpos(self) -> np.ndarray:
+        """(nq,) the state: the starting pose with the swept joint at ``value``."""
+        q = self.base.copy()
+        q[self.at] = self.value
+        return q
 
     @property
     def new(self) -> float:
@@ -295,6 +354,10 @@ StartDepths = dict[tuple[str, str], dict[PairKey, float]]
 """The contacts of each sweep's starting pose: (swept joint, context) -> {pair: depth, metres}."""
 
 
+Note = Callable[[str], None]
+"""Told what a long check is doing now (``sweeping joint_3``), for a progress display."""
+
+
 def _measure(config: ValidateConfig) -> Callable[..., dict[tuple[int, int], Contact]]:
     return geom_contacts if config.contacts == "geoms" else body_contacts
 
@@ -304,8 +367,9 @@ def _starts(model, joints: list[_Joint], config: ValidateConfig) -> Iterator[tup
     rest = model.qpos0.copy()
     for j in joints:
         rest[j.qpos] = j.rest
+    near = neighbours(model, joints, config.neighbours)
     for j in joints:
-        for label, fixed in _contexts(joints, j, config):
+        for label, fixed in _contexts(joints, j, config, near[j.name]):
             base = rest.copy()
             for adr, value in fixed.items():
                 base[adr] = value
@@ -354,9 +418,9 @@ def excesses_until(model, config: ValidateConfig, reference: StartDepths | None,
 
 
 def _by_state(model, config: ValidateConfig, reference: StartDepths | None, margin: float, sweeps: bool,
-              first: Collection[StateKey] = ()) -> Iterator[tuple[int, list[Excess]]]:
+              first: Collection[StateKey] = (), progress: Note | None = None) -> Iterator[tuple[int, list[Excess]]]:
     """(index of the state in :func:`excesses`' order, its excesses) for every starting pose, then every
-    sweep state, those in ``first`` ahead of the others."""
+    sweep state, those in ``first`` ahead of the others; ``progress`` is told of each joint swept."""
     import mujoco
 
     data = mujoco.MjData(model)
@@ -371,7 +435,7 @@ def _by_state(model, config: ValidateConfig, reference: StartDepths | None, marg
             for pair, contact in contacts.items():
                 allowed = theirs.get(pair_key(model, pair), 0.0)
                 if contact.depth > allowed + margin:
-                    found.append(Excess(contact, allowed, base, j.name, j.rest, label, start=True))
+                    found.append(Excess(contact, allowed, base, j.qpos, j.name, j.rest, label, start=True))
         yield index, found
         index += 1
         if not sweeps:
@@ -380,21 +444,26 @@ def _by_state(model, config: ValidateConfig, reference: StartDepths | None, marg
         for value in j.values(config.steps):
             later.append((index, j, label, base, baseline, float(value)))
             index += 1
+    swept = None
     for i, j, label, base, baseline, value in sorted(later, key=lambda s: (s[1].name, s[2], s[5]) not in first):
+        if progress is not None and j is not swept:
+            swept = j
+            progress(f"sweeping {j.name}")
         q = base.copy()
         q[j.qpos] = value
         found = []
         for pair, contact in measure(model, data, q).items():
             allowed = baseline.allowance(model, pair)
             if contact.depth > allowed + margin:
-                found.append(Excess(contact, allowed, q, j.name, value, label))
+                found.append(Excess(contact, allowed, base, j.qpos, j.name, value, label))
         yield i, found
 
 
 def sweep_states(model, config: ValidateConfig) -> int:
     """How many states :func:`excesses` sweeps (every joint, context and step), starting poses left out."""
     joints = movable_joints(model)
-    return sum(len(_contexts(joints, j, config)) for j in joints) * config.steps
+    near = neighbours(model, joints, config.neighbours)
+    return sum(len(_contexts(joints, j, config, near[j.name])) for j in joints) * config.steps
 
 
 def deepest_by_state(found: list[Excess]) -> list[Excess]:
@@ -408,7 +477,8 @@ def deepest_by_state(found: list[Excess]) -> list[Excess]:
     return list(deepest.values())
 
 
-def sweep(model, config: ValidateConfig, report: AssetReport, reference: StartDepths | None = None) -> None:
+def sweep(model, config: ValidateConfig, report: AssetReport, reference: StartDepths | None = None,
+          progress: Note | None = None) -> None:
     """Sweep every movable joint in every context; record rest contacts, the worst and failing pairs.
 
     With a ``reference``, a starting pose whose contact is deeper than the reference's
@@ -438,24 +508,26 @@ def sweep(model, config: ValidateConfig, report: AssetReport, reference: StartDe
         a, b = _body_pair(model, pair)
         key = f"{body(a)}|{body(b)}"
         report.rest_contacts[key] = max(report.rest_contacts.get(key, 0.0), c.depth / diagonal)
-    found = excesses(model, config, reference)
-    states = sweep_states(model, config)
-    deepest = sum(e.new for e in deepest_by_state(found) if not e.start)
-    report.apd = deepest / max(states, 1) / diagonal if diagonal > 0 else 0.0
     worst: dict[tuple[int, int], Penetration] = {}
     starts: dict[tuple[int, int], Penetration] = {}
     overall: Penetration | None = None
-    for e in found:
-        p = penetration(e)
-        bodies = _body_pair(model, e.contact.geoms)
-        if e.start:
-            if e.new > tol and (bodies not in starts or p.depth > starts[bodies].depth):
-                starts[bodies] = p
-            continue
-        if overall is None or p.depth > overall.depth:
-            overall = p
-        if e.new > tol and (bodies not in worst or p.depth > worst[bodies].depth):
-            worst[bodies] = p
+    deepest = 0.0  # the sum over sweep states of each one's deepest excess, for APD
+    # state by state, in excesses()' order, keeping only what the report needs: an object whose parts
+    # overlap in many states has millions of excesses over its sweeps
+    for _, found in _by_state(model, config, reference, 0.0, True, progress=progress):
+        deepest += max((e.new for e in found if not e.start), default=0.0)
+        for e in found:
+            p = penetration(e)
+            bodies = _body_pair(model, e.contact.geoms)
+            if e.start:
+                if e.new > tol and (bodies not in starts or p.depth > starts[bodies].depth):
+                    starts[bodies] = p
+                continue
+            if overall is None or p.depth > overall.depth:
+                overall = p
+            if e.new > tol and (bodies not in worst or p.depth > worst[bodies].depth):
+                worst[bodies] = p
+    report.apd = deepest / max(sweep_states(model, config), 1) / diagonal if diagonal > 0 else 0.0
     report.worst = overall
     report.failures = sorted(worst.values(), key=lambda p: -p.depth)
     report.start_failures = sorted(starts.values(), key=lambda p: -p.depth)
@@ -573,8 +645,8 @@ def _designed_pairs(model, config: ValidateConfig, qpos: np.ndarray) -> set[tupl
             if model.geom_bodyid[a] != model.geom_bodyid[b] and baseline.allowance(model, (a, b)) > 0}
 
 
-def dynamics(model, config: ValidateConfig, report: AssetReport) -> None:
-    """Drive each joint from its start towards each limit with a PD force, the others held at their start.
+def dynamics(model, config: ValidateConfig, report: AssetReport, progress: Note | None = None) -> None:
+    """Drive each joint from its start towards each limit with a servo, the others held at their start.
 
     Each drive lasts ``config.dynamics_steps`` steps; the joint must come within
     :data:`REACH` of its range of the limit (a part that jams on another part
@@ -594,8 +666,6 @@ def dynamics(model, config: ValidateConfig, report: AssetReport) -> None:
     period = steps * model.opt.timestep
     omega = 2 * np.pi * 8 / period  # servo bandwidth well above the drive's own time scale
     span = max([1.0] + [j.span for j in joints])
-    # effective inertia of each dof at qpos0, so one servo bandwidth suits light and heavy parts
-    inertia = {j.dof: 1.0 / max(float(model.dof_invweight0[j.dof]), 1e-12) for j in joints}
     start, rest = model.qpos0.copy(), model.qpos0.copy()
     for j in joints:
         start[j.qpos], rest[j.qpos] = j.start, j.rest
@@ -614,22 +684,31 @@ def dynamics(model, config: ValidateConfig, report: AssetReport) -> None:
     previous, solimp = mujoco.get_mjcb_contactfilter(), model.geom_solimp.copy()
     mujoco.set_mjcb_contactfilter(discard if designed else None)
     model.geom_solimp[:] = [mujoco.mjMINIMP, 0.95, config.tolerance * report.diagonal, 0.5, 2.0]
+    qadr = np.array([o.qpos for o in joints], dtype=np.int64)
+    dadr = np.array([o.dof for o in joints], dtype=np.int64)
+    held = np.array([o.start for o in joints])
+    wanted, force = np.zeros(model.nv), np.zeros(model.nv)
     try:
-        for j in joints:
+        for k, j in enumerate(joints):
             goals = [("turn", 2 * np.pi)] if j.continuous else [("lower", j.lower), ("upper", j.upper)]
+            if progress is not None:
+                progress(f"driving {j.name}")
             for label, goal in goals:
                 mujoco.mj_resetData(model, data)
                 data.qpos[:] = start
                 closest = j.start
+                target = held.copy()
                 for step in range(steps):
                     ramp = 0.5 - 0.5 * np.cos(np.pi * min(1.0, step / (0.6 * steps)))  # 0 -> 1, then held
-                    data.qfrc_applied[:] = 0.0
-                    for o in joints:  # PD plus the bias forces (gravity) of the last step, as a servo has
-                        target = o.start + ramp * (goal - o.start) if o is j else o.start
-                        err = target - data.qpos[o.qpos]
-                        data.qfrc_applied[o.dof] = (inertia[o.dof] * (omega**2 * err - 2 * omega * data.qvel[o.dof])
-                                                    + data.qfrc_bias[o.dof])
-                    mujoco.mj_step(model, data)
+                    target[k] = j.start + ramp * (goal - j.start)
+                    # computed torque: the mass matrix times a PD acceleration, plus the bias forces (gravity,
+                    # Coriolis) of this very state (between the two halves of the step), so every joint follows
+                    # at one bandwidth however heavy what it carries, and the servos of a chain do not fight
+                    mujoco.mj_step1(model, data)
+                    wanted[dadr] = omega**2 * (target - data.qpos[qadr]) - 2 * omega * data.qvel[dadr]
+                    mujoco.mj_mulM(model, data, force, wanted)
+                    data.qfrc_applied[:] = force + data.qfrc_bias
+                    mujoco.mj_step2(model, data)
                     if not (np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all()):
                         problems.append(f"NaN in the state at step {step} driving {j.name} to {label}")
                         break
@@ -661,13 +740,13 @@ REACH = 0.05
 
 
 def validate_asset(folder: Path, config: ValidateConfig | None = None,
-                   reference: Path | StartDepths | None = None) -> AssetReport:
+                   reference: Path | StartDepths | None = None, progress: Note | None = None) -> AssetReport:
     """Run every check on one exported folder (``folder/mobility.urdf``) and report all problems.
 
     ``reference`` is the folder of the asset ``folder`` was made from (same links,
     joints and collision pieces), or its :func:`start_depths`: each sweep's starting
     pose must then penetrate no deeper than the reference's, beyond the tolerance
-    (the ``rest`` check).
+    (the ``rest`` check). ``progress`` is told which joint the sweep and the dynamics are at.
     """
     import mujoco
 
@@ -708,8 +787,8 @@ def validate_asset(folder: Path, config: ValidateConfig | None = None,
             data = mujoco.MjData(model)
             mujoco.mj_kinematics(model, data)
             report.diagonal = _diagonal(model, data)
-            sweep(model, config, report, theirs)
-            dynamics(model, config, report)
+            sweep(model, config, report, theirs, progress)
+            dynamics(model, config, report, progress)
     finally:
         mujoco.set_mju_user_warning(previous)
     report.warnings.extend(messages)

@@ -1,0 +1,117 @@
+"""What validating and converting cost as an object grows: chains of 10, 40 and 200 joints, and a 2M-face mesh.
+
+Each case is written as a PartNet-Mobility folder and run in a process of
+its own, as a user would run ``artiaug validate`` and ``artiaug convert``, so
+its peak memory is its own: seconds and peak resident memory (MiB) for
+``convert --collision hull`` and for ``validate`` of what it wrote. The chain
+is a snake of boxes, each turning +-0.3 rad on the end of the one before, about
+z and -z in turn, so that with every joint at one limit it zigzags instead of
+coiling onto itself: it passes every check, and what is measured is the
+validator's cost, not that of measuring ever more contacts. The mesh is a
+subdivided sphere of about 2M faces on an arm beside a box.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from harness import machine
+
+BOX = "\n".join(["v 0 -0.5 -0.5", "v 1 -0.5 -0.5", "v 1 0.5 -0.5", "v 0 0.5 -0.5",
+                 "v 0 -0.5 0.5", "v 1 -0.5 0.5", "v 1 0.5 0.5", "v 0 0.5 0.5",
+                 "f 1 4 3 2", "f 5 6 7 8", "f 1 2 6 5", "f 2 3 7 6", "f 3 4 8 7", "f 4 1 5 8"]) + "\n"
+
+LINK = ('<link name="{name}"><visual><origin xyz="{x} 0 0"/><geometry><mesh filename="textured_objs/{mesh}" '
+        'scale="{sx} {sy} {sz}"/></geometry></visual></link>')
+JOINT = ('<joint name="joint_{k}" type="revolute"><origin xyz="{x} 0 0"/><axis xyz="0 0 {z}"/>'
+         '<parent link="{parent}"/><child link="{child}"/><limit lower="-0.3" upper="0.3" effort="1" velocity="1"/>'
+         '</joint>')
+
+
+def _folder(folder: Path, links: list[str], joints: list[str]) -> Path:
+    (folder / "textured_objs").mkdir(parents=True)
+    (folder / "textured_objs" / "box.obj").write_text(BOX)
+    urdf = '<?xml version="1.0"?>\n<robot name="load">' + "".join(links) + "".join(joints) + "</robot>\n"
+    (folder / "mobility.urdf").write_text(urdf)
+    (folder / "meta.json").write_text(json.dumps({"model_cat": "Load", "anno_id": folder.name}))
+    return folder
+
+
+def chain(folder: Path, joints: int) -> Path:
+    """A snake of ``joints`` + 1 boxes 0.08 m long and 0.02 m across, 0.1 m apart, each hinged 0.01 m before the
+    next box, so that no two touch over the whole range."""
+    links = [LINK.format(name=f"link_{k}", x=0.01, mesh="box.obj", sx=0.08, sy=0.02, sz=0.02)
+             for k in range(joints + 1)]
+    hinges = [JOINT.format(k=k, x=0.1, z=(-1) ** k, parent=f"link_{k}", child=f"link_{k + 1}")
+              for k in range(joints)]
+    return _folder(folder, links, hinges)
+
+
+def dense(folder: Path, faces: int) -> Path:
+    """A box base and, hinged on it, a lid carrying a sphere of about ``faces`` faces."""
+    import trimesh
+
+    level = 0
+    while 20 * 4 ** (level + 1) <= faces:
+        level += 1
+    sphere = trimesh.creation.icosphere(subdivisions=level, radius=0.05)
+    _folder(folder, [], [])
+    sphere.export(folder / "textured_objs" / "dense.obj")
+    links = [LINK.format(name="base", x=0, mesh="box.obj", sx=0.2, sy=0.2, sz=0.1),
+             LINK.format(name="lid", x=0.06, mesh="dense.obj", sx=1, sy=1, sz=1)]
+    joint = JOINT.format(k=0, x=0.3, z=1, parent="base", child="lid")
+    (folder / "mobility.urdf").write_text('<?xml version="1.0"?>\n<robot name="load">' + "".join(links) + joint
+                                          + "</robot>\n")
+    return folder
+
+
+def _timed(command: list[str], log: Path) -> dict:
+    """Run ``command`` (its output to ``log``): its exit status, seconds and peak resident memory (MiB)."""
+    start = time.perf_counter()
+    with log.open("w") as sink:
+        child = subprocess.Popen(command, stdout=sink, stderr=subprocess.STDOUT)
+        _, status, usage = os.wait4(child.pid, 0)
+    seconds = time.perf_counter() - start
+    rc = os.waitstatus_to_exitcode(status)
+    return {"rc": rc, "seconds": round(seconds, 2), "peak_mib": round(usage.ru_maxrss / 1024, 1),
+            **({"tail": log.read_text()[-600:]} if rc not in (0, 1) else {})}
+
+
+def run_case(name: str, folder: Path) -> dict:
+    """``convert --collision hull`` then ``validate`` of ``folder``, each in a fresh process."""
+    artiaug = str(Path(sys.executable).with_name("artiaug"))
+    out = folder.parent / f"{name}-converted"
+    converted = _timed([artiaug, "convert", str(folder), str(out), "--collision", "hull"],
+                       folder.parent / f"{name}-convert.log")
+    validated = _timed([artiaug, "validate", str(out), "--report", str(folder.parent / f"{name}.json")],
+                       folder.parent / f"{name}-validate.log")
+    return {"case": name, "convert": converted, "validate": validated}
+
+
+def main() -> None:
+    cli = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    cli.add_argument("--out", type=Path, required=True, help="JSON file to write")
+    cli.add_argument("--chains", default="10,40,200", help="joint counts of the chains")
+    cli.add_argument("--faces", type=int, default=2_000_000, help="faces of the dense mesh (0: none)")
+    args = cli.parse_args()
+    results = []
+    with tempfile.TemporaryDirectory(prefix="artiaug-load-") as tmp:
+        for joints in (int(j) for j in args.chains.split(",") if j):
+            results.append({"joints": joints, **run_case(f"chain-{joints}", chain(Path(tmp) / f"chain-{joints}",
+                                                                                  joints))})
+        if args.faces:
+            results.append({"faces": args.faces, **run_case("dense", dense(Path(tmp) / "dense", args.faces))})
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps({"benchmark": __doc__.splitlines()[0], "machine": machine(), "cases": results},
+                                   indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
