@@ -10,7 +10,8 @@ A file may hold any of these tables (every key optional)::
     [sync]       any field of SyncConfig (code_dim, components, covariance_reg, spread, ...)
     [validate]   steps, tolerance, contacts, states (fractions of each other joint's range
                  at which it sits while one joint sweeps, besides its limits), others
-                 ("limits" or "rest": where the other joints sit while one sweeps), pybullet,
+                 ("limits" or "rest": where the other joints sit while one sweeps), neighbours
+                 (how many of the nearest other joints sit alone at their limits), pybullet,
                  sapien (every sample also loaded in SAPIEN 3; needs ``artiaug[sapien]``)
 
 A category with no file runs on the defaults; the articulation states then

@@ -41,3 +41,10 @@ def test_evaluate_scores_every_method_against_the_held_out_objects(tmp_path: Pat
     table = (tmp_path / "eval" / "Scissors.md").read_text()
     assert "first try %" in table and "APD" in table
     assert all(f"| {m} |" in table for m in ("shots", "scaling", "independent", "uncorrected", "ours"))
+    # a method's scores are its own: the same whichever other methods run beside it
+    alone = runner.invoke(app, ["evaluate", str(tmp_path / "data"), "--category", "Scissors", "--settings",
+                                str(settings), "--out", str(tmp_path / "alone"), "--work", str(tmp_path / "work"),
+                                "--seeds", "0", "--device", "cpu", "--methods", "scaling"])
+    assert alone.exit_code == 0, alone.output
+    again = json.loads((tmp_path / "alone" / "evaluation.json").read_text())["summary"]["results"]
+    assert [r["scores"] for r in again] == [r["scores"] for r in summary["results"] if r["method"] == "scaling"]

@@ -147,10 +147,10 @@ def evaluate(data: Path, category: str, out: Path, settings: Settings, *, work: 
     test = clouds([folders[t] for t in test_ids], 0, stages("test clouds", len(test_ids)))
     result = Evaluation(category, shots, test_ids, settings.per_shape, list(seeds))
     for seed in seeds:
-        rng = np.random.default_rng([seed, 1])
         if "shots" in methods:
             given = clouds([folders[s] for s in shots], seed)
-            result.results.append(MethodResult("shots", seed, score(given, test, rng), len(shots), None))
+            result.results.append(MethodResult("shots", seed, score(given, test, seeded_rng(seed, "score", "shots")),
+                                               len(shots), None))
         run = replace(settings, seed=seed)
         if any(m in methods for m in ("independent", "ours")):
             sync(work, shots, run.sync, seed=seed, device=device, progress=stages(f"sync {seed}", len(shots)))
@@ -168,8 +168,8 @@ def evaluate(data: Path, category: str, out: Path, settings: Settings, *, work: 
                                    path=target, fix="raise [augment] attempts, or look at the rejected reports")
             made = clouds(paths, seed, stages(f"score {method} {seed}", len(paths)))
             accepted = [r for r in records if r.passed]
-            result.results.append(MethodResult(method, seed, score(made, test, rng), len(records),
-                                               len(accepted), sum(r.first_try for r in records),
+            result.results.append(MethodResult(method, seed, score(made, test, seeded_rng(seed, "score", method)),
+                                               len(records), len(accepted), sum(r.first_try for r in records),
                                                float(np.mean([r.apd for r in accepted])) if accepted else None))
     result.seconds = time.perf_counter() - start
     write_json(out / EVALUATION_FILE, {"summary": result, "means": {m: result.mean(m) for m in methods}})
