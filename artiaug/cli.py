@@ -169,7 +169,7 @@ def decompose(
     settings: SettingsOption = None,
     threshold: Annotated[float | None, typer.Option(help="CoACD concavity threshold; lower is finer "
                                                          "(default: settings, 0.05).")] = None,
-    max_pieces: Annotated[int | None, typer.Option(min=1, help="Most convex pieces per link "
+    max_pieces: Annotated[int | None, typer.Option(min=1, help="Most convex pieces per link, CoACD's max_convex_hull "
                                                               "(default: settings, 16).")] = None,
     jobs: Annotated[int | None, typer.Option(min=1, help="Worker processes (default: one per CPU).")] = None,
     seed: Annotated[int | None, typer.Option(help="Random seed, CoACD and surface samples (default: settings, "
@@ -181,7 +181,7 @@ def decompose(
     work = _work(work, category)
     ingested = ingest_stage.read_ingest(work)
     config = load_settings(ingested.category, settings).decompose
-    given = {"threshold": threshold, "max_pieces": max_pieces, "seed": seed}
+    given = {"threshold": threshold, "max_convex_hull": max_pieces, "seed": seed}
     config = replace(config, **{k: v for k, v in given.items() if v is not None})
     links = sum(len(rec.links) for rec in ingested.objects)
     with _progress("decompose", links) as step:
@@ -222,7 +222,7 @@ def convert(
     = "pieces",
     threshold: Annotated[float | None, typer.Option(help="CoACD concavity threshold for --collision pieces "
                                                          "(default: settings, 0.05).")] = None,
-    max_pieces: Annotated[int | None, typer.Option(min=1, help="Most convex pieces per link "
+    max_pieces: Annotated[int | None, typer.Option(min=1, help="Most convex pieces per link, CoACD's max_convex_hull "
                                                               "(default: settings, 16).")] = None,
     refine: Annotated[bool, typer.Option(help="Sweep first, and decompose the links whose pieces collide again "
                                               "finer (threshold 0.02, up to 64 pieces).")] = True,
@@ -240,7 +240,7 @@ def convert(
 
     decompose = load_settings(str(read_meta(object_dir).get("model_cat", "")), settings).decompose
     decompose = replace(decompose, threshold=decompose.threshold if threshold is None else threshold,
-                        max_pieces=max_pieces or decompose.max_pieces)
+                        max_convex_hull=max_pieces or decompose.max_convex_hull)
     with _progress("convert", None) as step:
         out = convert_stage.convert(object_dir, out_dir, config=SimReadyConfig(density=density), force=force,
                                     collision=collision, decompose_config=decompose,

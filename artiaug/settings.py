@@ -5,7 +5,9 @@ A file may hold any of these tables (every key optional)::
     [augment]    shots, per_shape, seed, blend, hinge, axis_span, unturn, min_quality, max_redraws,
                  sheet, attempts, trim, min_kept, form
     [correct]    any field of CorrectConfig (enabled, steps, margin, aim, ...)
-    [decompose]  any field of DecomposeConfig (threshold, max_pieces, ...)
+    [decompose]  any field of DecomposeConfig: CoACD's arguments by CoACD's names (threshold,
+                 max_convex_hull, preprocess_resolution, ...), and any other of them in a
+                 [decompose.coacd] table (preprocess_mode, decimate, ...), passed through
     [train]      epochs, max_pairs, lr, freeze_encoder, physics
     [sync]       any field of SyncConfig (code_dim, components, covariance_reg, spread, ...)
     [validate]   steps, tolerance, contacts, states (fractions of each other joint's range

@@ -44,7 +44,8 @@ from artiaug.stages.decompose import decompose, link_pieces
 from artiaug.stages.ingest import ingest
 from artiaug.validate import ValidateConfig, validate_asset
 
-FINE = DecomposeConfig(threshold=0.02, max_pieces=48, preprocess_resolution=50, mcts_iterations=150, mcts_depth=3)
+FINE = DecomposeConfig(threshold=0.02, max_convex_hull=48, preprocess_resolution=50, mcts_iterations=150,
+                       mcts_max_depth=3)
 UNREFITTED = DecomposeConfig(refit=False)
 
 

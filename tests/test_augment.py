@@ -291,7 +291,7 @@ def test_a_link_cluttered_with_small_parts_in_one_object_only_runs_through_every
 
     decomposed = json.loads((tmp_path / "work" / "decompose.json").read_text())
     cluttered = [lk for lk in decomposed["links"] if lk["object_id"] == "scissors_000" and lk["link"] == "link_body"]
-    assert cluttered and cluttered[0]["pieces"] <= DecomposeConfig().max_pieces
+    assert cluttered and cluttered[0]["pieces"] <= DecomposeConfig().max_convex_hull
     for t in decomposed["transfers"]:
         corr = read_correspondence(tmp_path / "work", t["reference"], t["other"])
         assert all(len(i) >= DecomposeConfig().min_points for i in corr.indices)

@@ -47,29 +47,29 @@ def test_decompose_takes_the_settings_file_and_flags_over_it(tmp_path: Path):
     assert runner.invoke(app, ["demo-data", demo, "--category", "Scissors", "--count", "2"]).exit_code == 0
     assert runner.invoke(app, ["ingest", demo, "--category", "Scissors", "--work", work]).exit_code == 0
     settings = tmp_path / "coarse.toml"
-    settings.write_text("[decompose]\nmax_pieces = 1\nthreshold = 0.2\n")
+    settings.write_text("[decompose]\nmax_convex_hull = 1\nthreshold = 0.2\n")
     result = runner.invoke(app, ["decompose", "--work", work, "--settings", str(settings), "--jobs", "1"])
     assert result.exit_code == 0, result.output
     record = json.loads((tmp_path / "work" / "decompose.json").read_text())
-    assert record["config"]["max_pieces"] == 1 and record["config"]["threshold"] == 0.2
+    assert record["config"]["max_convex_hull"] == 1 and record["config"]["threshold"] == 0.2
     assert all(link["pieces"] == 1 for link in record["links"])
     result = runner.invoke(app, ["decompose", "--work", work, "--settings", str(settings), "--threshold", "0.1"])
     assert result.exit_code == 0, result.output
     record = json.loads((tmp_path / "work" / "decompose.json").read_text())
-    assert record["config"]["max_pieces"] == 1 and record["config"]["threshold"] == 0.1
+    assert record["config"]["max_convex_hull"] == 1 and record["config"]["threshold"] == 0.1
 
 
 def test_convert_and_train_take_the_settings_file_and_flags_over_it(tmp_path: Path):
     demo, work = tmp_path / "demo", str(tmp_path / "work")
     assert runner.invoke(app, ["demo-data", str(demo), "--category", "Scissors", "--count", "2"]).exit_code == 0
     settings = tmp_path / "coarse.toml"
-    settings.write_text("[decompose]\nmax_pieces = 1\nthreshold = 0.2\n[train]\nepochs = 2\nmax_pairs = 3\n")
+    settings.write_text("[decompose]\nmax_convex_hull = 1\nthreshold = 0.2\n[train]\nepochs = 2\nmax_pairs = 3\n")
     out = tmp_path / "conv"
     result = runner.invoke(app, ["convert", str(demo / "scissors_000"), str(out), "--settings", str(settings),
                                  "--no-refine"])
     assert result.exit_code == 0, result.output
     config = json.loads((out / "meta.json").read_text())["artiaug"]["decompose"]
-    assert config["max_pieces"] == 1 and config["threshold"] == 0.2
+    assert config["max_convex_hull"] == 1 and config["threshold"] == 0.2
     assert len(list((out / "textured_objs").glob("*-collision-*.obj"))) == 2  # one piece on each link
     result = runner.invoke(app, ["convert", str(demo / "scissors_000"), str(out), "--settings", str(settings),
                                  "--threshold", "0.1", "--force", "--no-refine"])

@@ -1,5 +1,6 @@
 """Convex pieces (CoACD, refitted), their cache and artefacts, and correspondence by transfer."""
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -119,7 +120,7 @@ def test_pieces_see_the_u_opening_where_the_hull_does_not(tmp_path: Path):
 def test_convert_decomposes_colliding_links_again_finer(tmp_path: Path):
     # the box starts above the prongs and stops 1 cm above the floor
     folder = write_u_and_box(tmp_path / "u", bottom=0.21, travel=0.16)
-    one_piece = DecomposeConfig(max_pieces=1)  # the U as one hull, which fills its opening
+    one_piece = DecomposeConfig(max_convex_hull=1)  # the U as one hull, which fills its opening
     coarse = convert(folder, tmp_path / "coarse", decompose_config=one_piece, refine=None)
     report = validate_asset(coarse)
     assert not report.passed and report.failures, "one hull per link: the box runs into the U's hull"
@@ -153,7 +154,7 @@ def test_pieces_are_closed_convex_and_faithful(tmp_path: Path):
     asset = load_object(write_u_and_box(tmp_path / "u"))
     mesh = link_mesh(asset, "u")
     pieces = decompose_mesh(mesh, DecomposeConfig(), asset.bbox_diagonal())
-    assert 3 <= len(pieces) <= DecomposeConfig().max_pieces
+    assert 3 <= len(pieces) <= DecomposeConfig().max_convex_hull
     for p in pieces:
         tm = trimesh.Trimesh(p.vertices, p.faces, process=False)
         assert tm.is_watertight and tm.volume > 0
@@ -198,7 +199,7 @@ def test_link_of_convex_parts_gets_them_as_pieces(monkeypatch: pytest.MonkeyPatc
     volumes = sorted(trimesh.Trimesh(p.vertices, p.faces).volume for p in pieces)
     np.testing.assert_allclose(volumes, sorted(b.volume for b in boards), rtol=1e-9)
     assert convex_parts(mesh, len(boards) - 1) is None, "more parts than max_pieces: CoACD merges them"
-    assert cache_key(mesh, config, 0.5) != cache_key(mesh, DecomposeConfig(max_pieces=4), 0.5)
+    assert cache_key(mesh, config, 0.5) != cache_key(mesh, DecomposeConfig(max_convex_hull=4), 0.5)
 
 
 def test_link_with_a_concave_part_goes_to_coacd():
@@ -206,6 +207,40 @@ def test_link_with_a_concave_part_goes_to_coacd():
     open_box.update_faces(open_box.face_normals[:, 2] < 0.5)  # the lid removed: open, so not convex
     assert convex_parts(_link(_board((1, 0, 0), (1.1, 0.1, 0.1)), open_box), 16) is None
     assert convex_parts(_link(_board((1, 0, 0), (1.1, 0.1, 0.1))), 16) is not None
+
+
+def test_coacd_arguments_pass_through_by_their_coacd_names(monkeypatch: pytest.MonkeyPatch, tmp_path: Path):
+    import coacd
+
+    from artiaug.errors import ArtiaugError
+    from artiaug.settings import load_settings
+
+    seen: dict = {}
+
+    def spy(mesh, **kwargs):
+        seen.update(kwargs)
+        return []
+
+    settings = tmp_path / "s.toml"
+    settings.write_text('[decompose]\nmax_convex_hull = 5\nmcts_max_depth = 4\n'
+                        '[decompose.coacd]\npreprocess_mode = "off"\ndecimate = true\nmax_ch_vertex = 64\n')
+    config = load_settings("Box", settings).decompose  # checked against CoACD's own signature
+    monkeypatch.setattr(coacd, "run_coacd", spy)
+    open_box = trimesh.creation.box(extents=(0.3, 0.3, 0.3))
+    open_box.update_faces(open_box.face_normals[:, 2] < 0.5)
+    decompose_mesh(_link(open_box), config, diagonal=0.5)
+    assert seen == {"threshold": 0.05, "max_convex_hull": 5, "preprocess_resolution": 30, "mcts_iterations": 60,
+                    "mcts_max_depth": 4, "mcts_nodes": 20, "resolution": 2000, "seed": 0,
+                    "preprocess_mode": "off", "decimate": True, "max_ch_vertex": 64}
+    plain = DecomposeConfig(max_convex_hull=5, mcts_max_depth=4)
+    assert cache_key(_link(open_box), config, 0.5) != cache_key(_link(open_box), plain, 0.5)
+    monkeypatch.undo()
+    for table, needle in (('nonsense = 1', "no argument 'nonsense'"), ('threshold = 0.1', "set it as [decompose]"),
+                          ('max_ch_vertex = "many"', "not a int"), ('extrude_margin = nan', "not a float")):
+        settings.write_text(f"[decompose.coacd]\n{table}\n")
+        with pytest.raises(ArtiaugError, match=re.escape(needle)) as caught:
+            load_settings("Box", settings)
+        assert "s.toml" in str(caught.value)
 
 
 def test_flat_link_gives_pieces_with_volume():

@@ -8,14 +8,17 @@ package); nothing here reads or writes files.
 from __future__ import annotations
 
 import hashlib
+import inspect
 import logging
+import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 
 from artiaug.asset import Asset
-from artiaug.errors import check_number
+from artiaug.errors import SettingsError, check_number
 from artiaug.simready import Hull, convex_hull
 
 log = logging.getLogger(__name__)
@@ -27,16 +30,21 @@ _NOT_IN_KEY = ("samples", "outer_only", "min_points")  # settings that do not ch
 class DecomposeConfig:
     """CoACD settings and what is done to its output.
 
+    The CoACD arguments (:data:`COACD_ARGS`, by CoACD's own names) go to ``coacd.run_coacd`` as they
+    are, and so does any other of its arguments given in ``coacd``; the defaults here are artiaug's.
+
     Attributes:
         threshold: CoACD concavity threshold (fraction of the link's size); lower
             is more faithful and gives more pieces.
-        max_pieces: most convex pieces per link (CoACD merges down to it).
+        max_convex_hull: most convex pieces per link (CoACD merges down to it).
         preprocess_resolution: voxel resolution of CoACD's manifold remeshing.
-        mcts_iterations, mcts_depth, mcts_nodes: CoACD's cut search budget.
+        mcts_iterations, mcts_max_depth, mcts_nodes: CoACD's cut search budget.
         resolution: CoACD's surface sampling resolution for the concavity metric.
+        seed: CoACD's random seed.
+        coacd: any other argument of ``coacd.run_coacd`` by its name (``preprocess_mode``, ``merge``,
+            ``decimate``, ``max_ch_vertex``, ``extrude``, ``apx_mode``, ...), checked against its signature.
         min_thickness: fraction of the object's bounding-box diagonal; a piece
             thinner than this is thickened to it, so every piece has a volume.
-        seed: CoACD's random seed.
         refit: refit each piece to the real surface it contains (off: CoACD's
             pieces as they are, padded by the remeshing by up to half a voxel).
         refit_margin: fraction of the link's bounding-box diagonal by which each
@@ -47,14 +55,15 @@ class DecomposeConfig:
     """
 
     threshold: float = 0.05
-    max_pieces: int = 16
+    max_convex_hull: int = 16
     preprocess_resolution: int = 30
     mcts_iterations: int = 60
-    mcts_depth: int = 2
+    mcts_max_depth: int = 2
     mcts_nodes: int = 20
     resolution: int = 2000
-    min_thickness: float = 2e-3
     seed: int = 0
+    coacd: dict[str, Any] = field(default_factory=dict)
+    min_thickness: float = 2e-3
     refit: bool = True
     refit_margin: float = 2e-3
     samples: int = 4096
@@ -63,12 +72,50 @@ class DecomposeConfig:
 
     def __post_init__(self) -> None:
         check_number(self.threshold, "threshold", above=0.0, at_most=1.0)
-        for name in ("max_pieces", "preprocess_resolution", "mcts_iterations", "mcts_depth", "mcts_nodes",
+        for name in ("max_convex_hull", "preprocess_resolution", "mcts_iterations", "mcts_max_depth", "mcts_nodes",
                      "resolution", "samples", "min_points"):
             check_number(getattr(self, name), name, at_least=1)
         check_number(self.min_thickness, "min_thickness", at_least=0.0, below=1.0)
         check_number(self.refit_margin, "refit_margin", at_least=0.0, below=1.0)
         check_number(self.seed, "seed", at_least=0)
+        if self.coacd:
+            _check_coacd(self.coacd)
+
+    def coacd_arguments(self) -> dict[str, Any]:
+        """The keyword arguments of ``coacd.run_coacd``, by its names."""
+        return {**{name: getattr(self, name) for name in COACD_ARGS}, **self.coacd}
+
+
+COACD_ARGS = ("threshold", "max_convex_hull", "preprocess_resolution", "mcts_iterations", "mcts_max_depth",
+              "mcts_nodes", "resolution", "seed")
+"""The fields of :class:`DecomposeConfig` that are ``coacd.run_coacd`` arguments of the same name."""
+
+
+def _check_coacd(extra: dict[str, Any]) -> None:
+    """Raise :class:`~artiaug.errors.SettingsError` unless every key of ``extra`` is an argument of
+    ``coacd.run_coacd`` (not one of :data:`COACD_ARGS`, which have fields of their own) and its value has
+    the type of that argument's default."""
+    import coacd
+
+    accepted = {n: p.default for n, p in inspect.signature(coacd.run_coacd).parameters.items() if n != "mesh"}
+    for name, value in extra.items():
+        if name in COACD_ARGS:
+            raise SettingsError(f"'{name}' is a setting of its own", element=f"[decompose.coacd] {name}",
+                                fix=f"set it as [decompose] {name}")
+        if name not in accepted:
+            raise SettingsError(f"coacd.run_coacd has no argument '{name}'", element=f"[decompose.coacd] {name}",
+                                fix=f"use one of {', '.join(sorted(set(accepted) - set(COACD_ARGS)))}")
+        default = accepted[name]
+        if isinstance(default, str):
+            ok = isinstance(value, str)
+        elif isinstance(default, float):
+            ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+        else:  # int and bool arguments
+            ok = isinstance(value, int)
+        if not ok:
+            raise SettingsError(f"{name} = {value!r} is not a {type(default).__name__}",
+                                element=f"[decompose.coacd] {name}",
+                                fix=f"give a {type(default).__name__}, as coacd.run_coacd takes (default {default!r})")
 
 
 @dataclass(frozen=True)
@@ -148,9 +195,10 @@ def cache_key(mesh: LinkMesh, config: DecomposeConfig, diagonal: float) -> str:
     digest = hashlib.sha256()
     digest.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
     digest.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
-    if convex_parts(mesh, config.max_pieces) is not None:
+    if convex_parts(mesh, config.max_convex_hull) is not None:
         digest.update(b"convex parts")
     settings = {k: v for k, v in asdict(config).items() if k not in _NOT_IN_KEY}
+    settings["coacd"] = sorted(config.coacd.items())
     digest.update(repr(sorted(settings.items())).encode())
     digest.update(f"{diagonal:.12g}|coacd {getattr(coacd, '__version__', '?')}".encode())
     return digest.hexdigest()
@@ -162,7 +210,7 @@ def decompose_mesh(mesh: LinkMesh, config: DecomposeConfig, diagonal: float) -> 
     A link made of closed convex parts gets them as its pieces (:func:`convex_parts`).
     Otherwise CoACD remeshes the link into a closed manifold (the meshes of the
     dataset are open and self-intersecting), cuts it and merges the cuts down to
-    ``config.max_pieces``; each piece is then refitted to the real surface it
+    ``config.max_convex_hull``; each piece is then refitted to the real surface it
     contains (:func:`refit_points`), which removes the padding of the remeshing.
     ``diagonal`` is the object's bounding-box diagonal in metres. A mesh CoACD
     cannot cut (too few faces, or CoACD fails) gives its convex hull as one piece.
@@ -170,7 +218,7 @@ def decompose_mesh(mesh: LinkMesh, config: DecomposeConfig, diagonal: float) -> 
     import coacd
 
     thickness = config.min_thickness * diagonal
-    parts = convex_parts(mesh, config.max_pieces)
+    parts = convex_parts(mesh, config.max_convex_hull)
     if parts is not None:
         return [convex_hull(p, thickness) for p in parts]
     vertices, faces = mesh.vertices, mesh.faces
@@ -179,10 +227,7 @@ def decompose_mesh(mesh: LinkMesh, config: DecomposeConfig, diagonal: float) -> 
     coacd.set_log_level("error")
     try:
         raw = coacd.run_coacd(coacd.Mesh(np.asarray(vertices, np.float64), np.asarray(faces, np.int64)),
-                              threshold=config.threshold, max_convex_hull=config.max_pieces,
-                              preprocess_resolution=config.preprocess_resolution,
-                              mcts_iterations=config.mcts_iterations, mcts_max_depth=config.mcts_depth,
-                              mcts_nodes=config.mcts_nodes, resolution=config.resolution, seed=config.seed)
+                              **config.coacd_arguments())
     except (RuntimeError, ValueError) as exc:
         log.warning("CoACD failed (%s); using the convex hull as one piece", exc)
         raw = []

@@ -34,7 +34,7 @@ Collision = Literal["pieces", "hull"]
 COLLISION_MODES: tuple[str, ...] = get_args(Collision)
 
 
-FINE_PIECES = DecomposeConfig(threshold=0.02, max_pieces=64)
+FINE_PIECES = DecomposeConfig(threshold=0.02, max_convex_hull=64)
 """What ``convert`` decomposes again with, for the links that the default pieces make collide in a sweep."""
 
 
@@ -51,7 +51,7 @@ def convert(object_dir: Path, out: Path, *, config: SimReadyConfig | None = None
     with ``refine``, since coarse pieces bridge gaps that the meshes keep open.
     With ``trim``, joints whose sweep still penetrates have their limits trimmed
     to where contact begins (:func:`~artiaug.validate.trim.trim_limits`); ``meta.json``
-    records what each gave up. ``progress`` is told what it is doing (``decomposing lid``).
+    records what each gave up. ``progress`` is told what it is doing (``decomposed 7304/lid``).
     """
     note = progress or (lambda what: None)
     if collision not in COLLISION_MODES:
