@@ -7,8 +7,8 @@ its peak memory is its own: seconds and peak resident memory (MiB) for
 is a snake of boxes, each turning +-0.3 rad on the end of the one before, about
 z and -z in turn, so that with every joint at one limit it zigzags instead of
 coiling onto itself: it passes every check, and what is measured is the
-validator's cost, not that of measuring ever more contacts. The mesh is a
-subdivided sphere of about 2M faces on an arm beside a box.
+validator's cost, not that of measuring ever more contacts. The mesh is an
+icosphere with faces split until it has at least 2M, on an arm beside a box.
 """
 
 from __future__ import annotations
@@ -54,14 +54,20 @@ def chain(folder: Path, joints: int) -> Path:
     return _folder(folder, links, hinges)
 
 
-def dense(folder: Path, faces: int) -> Path:
-    """A box base and, hinged on it, a lid carrying a sphere of about ``faces`` faces."""
+def dense(folder: Path, faces: int) -> tuple[Path, int]:
+    """A box base and, hinged on it, an arm carrying a sphere of at least ``faces`` faces; returns the folder
+    and the sphere's face count."""
+    import numpy as np
     import trimesh
 
     level = 0
     while 20 * 4 ** (level + 1) <= faces:
         level += 1
     sphere = trimesh.creation.icosphere(subdivisions=level, radius=0.05)
+    short = faces - len(sphere.faces)
+    if short > 0:  # split enough of its faces in four to make up the count
+        vertices, split = trimesh.remesh.subdivide(sphere.vertices, sphere.faces, face_index=np.arange(-(-short // 3)))
+        sphere = trimesh.Trimesh(vertices, split, process=False)
     _folder(folder, [], [])
     sphere.export(folder / "textured_objs" / "dense.obj")
     links = [LINK.format(name="base", x=0, mesh="box.obj", sx=0.2, sy=0.2, sz=0.1),
@@ -69,7 +75,7 @@ def dense(folder: Path, faces: int) -> Path:
     joint = JOINT.format(k=0, x=0.3, z=1, parent="base", child="lid")
     (folder / "mobility.urdf").write_text('<?xml version="1.0"?>\n<robot name="load">' + "".join(links) + joint
                                           + "</robot>\n")
-    return folder
+    return folder, len(sphere.faces)
 
 
 def _timed(command: list[str], log: Path) -> dict:
@@ -107,7 +113,8 @@ def main() -> None:
             results.append({"joints": joints, **run_case(f"chain-{joints}", chain(Path(tmp) / f"chain-{joints}",
                                                                                   joints))})
         if args.faces:
-            results.append({"faces": args.faces, **run_case("dense", dense(Path(tmp) / "dense", args.faces))})
+            folder, faces = dense(Path(tmp) / "dense", args.faces)
+            results.append({"faces": faces, **run_case("dense", folder)})
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"benchmark": __doc__.splitlines()[0], "machine": machine(), "cases": results},
                                    indent=2) + "\n")
