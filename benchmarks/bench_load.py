@@ -68,13 +68,10 @@ def dense(folder: Path, faces: int) -> tuple[Path, int]:
     if short > 0:  # split enough of its faces in four to make up the count
         vertices, split = trimesh.remesh.subdivide(sphere.vertices, sphere.faces, face_index=np.arange(-(-short // 3)))
         sphere = trimesh.Trimesh(vertices, split, process=False)
-    _folder(folder, [], [])
-    sphere.export(folder / "textured_objs" / "dense.obj")
     links = [LINK.format(name="base", x=0, mesh="box.obj", sx=0.2, sy=0.2, sz=0.1),
              LINK.format(name="lid", x=0.06, mesh="dense.obj", sx=1, sy=1, sz=1)]
-    joint = JOINT.format(k=0, x=0.3, z=1, parent="base", child="lid")
-    (folder / "mobility.urdf").write_text('<?xml version="1.0"?>\n<robot name="load">' + "".join(links) + joint
-                                          + "</robot>\n")
+    _folder(folder, links, [JOINT.format(k=0, x=0.3, z=1, parent="base", child="lid")])
+    sphere.export(folder / "textured_objs" / "dense.obj")
     return folder, len(sphere.faces)
 
 
