@@ -120,7 +120,6 @@ def convex_hull(points: np.ndarray, min_thickness: float) -> Hull:
     Flat, linear and single-point inputs, and inputs qhull rejects, all give a
     closed hull with positive volume.
     """
-    import trimesh
     from scipy.spatial import QhullError
 
     points = thickened(points, min_thickness)
@@ -270,8 +269,6 @@ def inertial(hulls: list[Hull], config: SimReadyConfig) -> Inertial:
     and the inertia of a 1 cm sphere of that mass. The tensor is made positive
     definite and to satisfy the triangle inequality that every simulator checks.
     """
-    import trimesh
-
     masses, coms, tensors = [], [], []
     for hull in hulls:
         mesh = trimesh.Trimesh(hull.vertices, hull.faces, process=False)

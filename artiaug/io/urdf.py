@@ -13,6 +13,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import trimesh
 from lxml import etree
 
 from artiaug.asset import JOINT_TYPES, Asset, Joint, Link, SurfaceMesh, Visual
@@ -140,8 +141,6 @@ def _read_joint(node: etree._Element, path: Path) -> Joint:
 
 
 def _primitive(geometry: etree._Element, path: Path, element: str) -> SurfaceMesh | None:
-    import trimesh
-
     box, cyl, sph = geometry.find("box"), geometry.find("cylinder"), geometry.find("sphere")
     if box is not None:
         sizes = _floats(box.get("size"), 3, (0, 0, 0), path, f"{element} <box>")
@@ -265,8 +264,7 @@ def _sane(placed: list[tuple[str, str, Visual]], path: Path) -> list[tuple[str, 
         if reach > FARTHEST:
             raise MeshError(f"the mesh reaches {reach:.3g} m from the object's origin", path=where, element=element,
                             fix="check the mesh's units, its <mesh scale> and the <origin>")
-        tri = v[visual.mesh.faces]
-        area = float(np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()) / 2
+        area = float(trimesh.triangles.area(v[visual.mesh.faces]).sum())
         size = float(np.linalg.norm(np.ptp(v, axis=0))) if len(v) else 0.0
         if size == 0.0 or not area > 1e-12 * size**2:
             log.warning("%s: %s: the mesh has no area (every triangle collapsed); it is left out", path, element)

@@ -40,8 +40,8 @@ class ValidateConfig:
             others at rest only, so such a contact is left out, and every range is kept.
         neighbours: with ``others`` ``limits``, the other joints set alone at their limits while one
             sweeps are the ``neighbours`` whose moving parts lie nearest the swept one's at rest (all of
-            them where there are no more), so the sweeps cost grows with the joints, not their square.
-            A part far from the swept one changes nothing it can touch.
+            them where there are no more), so the sweeps' cost grows with the joints, not their square.
+            The far joints are still set, all together, at each limit.
         rest_limit: without a reference, the rest check fails a body pair penetrating deeper
             than this share of the diagonal at rest (the 61 shared originals reach 2.9%, as
             hinge barrels sit in their knuckles; a part buried in another goes deeper).

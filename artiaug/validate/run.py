@@ -110,24 +110,30 @@ def limits_as_filed(model, filed: list[Joint], tolerance: float = 1e-6) -> list[
     return problems
 
 
+CORNERS = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], np.float64)
+"""(8, 3) the corners of a unit box about its centre."""
+
+
+def _box_corners(model, data, g: int) -> np.ndarray:
+    """(8, 3) world corners of geom ``g``'s own bounding box (``geom_aabb``) in ``data``'s pose, metres."""
+    box = model.geom_aabb[g].astype(np.float64)
+    return (box[:3] + CORNERS * box[3:]) @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g]
+
+
 def _diagonal(model, data) -> float:
     """Bounding-box diagonal of every geom at the current pose, metres: a mesh by its vertices, a
     primitive (box, sphere, cylinder...) by the corners of its own bounding box (``geom_aabb``)."""
     import mujoco
 
-    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], np.float64)
     points = []
     for g in range(model.ngeom):
         if int(model.geom_type[g]) == int(mujoco.mjtGeom.mjGEOM_MESH):
             mesh = model.geom_dataid[g]
             start, count = model.mesh_vertadr[mesh], model.mesh_vertnum[mesh]
             verts = model.mesh_vert[start:start + count].astype(np.float64)
-        elif int(model.geom_type[g]) == int(mujoco.mjtGeom.mjGEOM_PLANE):
-            continue  # infinite
-        else:
-            box = model.geom_aabb[g].astype(np.float64)
-            verts = box[:3] + corners * box[3:]
-        points.append(verts @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g])
+            points.append(verts @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g])
+        elif int(model.geom_type[g]) != int(mujoco.mjtGeom.mjGEOM_PLANE):  # a plane is infinite
+            points.append(_box_corners(model, data, g))
     if not points:
         return 0.0
     allp = np.concatenate(points)
@@ -252,11 +258,9 @@ def _body_boxes(model, qpos: np.ndarray) -> np.ndarray:
     data = mujoco.MjData(model)
     data.qpos[:] = qpos
     mujoco.mj_kinematics(model, data)
-    corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64)
     boxes = np.full((model.nbody, 2, 3), [[np.inf], [-np.inf]])
     for g in range(model.ngeom):
-        box = model.geom_aabb[g].astype(np.float64)
-        points = (box[:3] + corners * box[3:]) @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g]
+        points = _box_corners(model, data, g)
         b = int(model.geom_bodyid[g])
         boxes[b] = [np.minimum(boxes[b, 0], points.min(0)), np.maximum(boxes[b, 1], points.max(0))]
     for b in range(model.nbody - 1, 0, -1):  # children come after their parents
