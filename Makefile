@@ -7,7 +7,7 @@ SHARED ?= ../shared/partnet_mobility/dataset
 DATA ?=
 OUT ?= out/$(CATEGORY)
 
-.PHONY: venv test test-all lint bench augment demo pretrain clean
+.PHONY: venv test test-all lint bench bench-genesis augment demo pretrain clean
 
 $(BIN)/artiaug: pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -32,7 +32,8 @@ bench: venv
 	$(BIN)/python benchmarks/bench_decompose.py --data $(SHARED) --out benchmarks/results/decompose.json
 	$(BIN)/python benchmarks/bench_deform.py --data $(SHARED) --out benchmarks/results/deform.json
 	$(BIN)/python benchmarks/bench_deform.py --data $(SHARED) --seed 1 --out benchmarks/results/deform-seed1.json
-	$(BIN)/python benchmarks/bench_augment.py --data $(SHARED) --out benchmarks/results/augment.json
+	$(BIN)/python benchmarks/bench_augment.py --data $(SHARED) --format urdf,mjcf --out benchmarks/results/augment.json
+	$(BIN)/python benchmarks/bench_mjcf.py --data $(SHARED) --out benchmarks/results/mjcf.json
 	$(BIN)/python benchmarks/bench_originals.py --data $(SHARED) --out benchmarks/results/originals.json
 	$(BIN)/python benchmarks/bench_load.py --out benchmarks/results/load.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --seed 1 --out benchmarks/results/correct.json
@@ -98,6 +99,17 @@ bench: venv
 	  cp work/evaluate/$$c/$$c.md benchmarks/results/evaluate-$$c.md && \
 	  $(BIN)/python benchmarks/bench_nearest.py --data $(SHARED) work/evaluate/$$c --out benchmarks/results/nearest-$$c.json; \
 	done
+
+# Genesis is an optional extra of about 4 GB: its benchmark runs in a venv of its own
+GENESIS := .venv-genesis/bin
+bench-genesis:
+	test -x $(GENESIS)/python || $(PYTHON) -m venv .venv-genesis
+	$(GENESIS)/pip install --quiet torch==2.13.0
+	$(GENESIS)/pip install --quiet -e ".[genesis]"
+	$(GENESIS)/artiaug augment $(SHARED) --category Scissors --per-shape 10 --format urdf,mjcf \
+	  --out work/bench-genesis/Scissors --work work/bench-genesis/work
+	$(GENESIS)/python benchmarks/bench_genesis.py --data $(SHARED) --samples work/bench-genesis/Scissors \
+	  --out benchmarks/results/genesis.json
 
 augment: venv
 	$(BIN)/artiaug augment $(DATA) --category $(CATEGORY) --out $(OUT)

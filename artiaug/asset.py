@@ -33,6 +33,29 @@ class Material:
     statements: tuple[tuple[str, str], ...]
     textures: tuple[tuple[str, Path], ...]
 
+    @property
+    def rgba(self) -> tuple[float, float, float, float]:
+        """Diffuse colour (``Kd``, each 0-1) and opacity 1; grey where the block has no ``Kd``."""
+        for key, value in self.statements:
+            if key == "Kd":
+                rgb = [float(v) for v in value.split()[:3]]
+                if len(rgb) == 3:
+                    return rgb[0], rgb[1], rgb[2], 1.0
+        return GREY
+
+    @property
+    def texture(self) -> Path | None:
+        """The image that colours the faces: ``map_Kd``, else the first map the block names."""
+        found = dict(self.textures)
+        return found.get("map_Kd") or next(iter(found.values()), None)
+
+
+GREY = (0.7, 0.7, 0.7, 1.0)
+"""RGBA of faces without a material, or of a material without a diffuse colour."""
+MIN_VISIBLE_AREA = 1e-12
+"""m^2: faces covering less than this (no pixel of any picture) are left out of what is drawn: MuJoCo
+refuses a mesh of no area."""
+
 
 @dataclass
 class SurfaceMesh:
@@ -75,6 +98,30 @@ class SurfaceMesh:
         """The mesh under a rigid (4, 4) transform; normals rotate with it."""
         return replace(self, vertices=apply(transform, self.vertices),
                        normals=self.normals @ transform[:3, :3].T)
+
+    @property
+    def area(self) -> float:
+        """Total area of the faces, m^2."""
+        tri = self.vertices[self.faces]
+        return float(np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum() / 2)
+
+    def select(self, faces: np.ndarray) -> SurfaceMesh:
+        """The mesh of the faces indexed by ``faces`` (K,) only, with only the vertices, normals and
+        texture coordinates they use (renumbered in first-use order); materials stay as they are."""
+        faces = np.asarray(faces, dtype=np.int64)
+
+        def compact(values: np.ndarray, index: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            used = index >= 0
+            kept, inverse = np.unique(index[used], return_inverse=True)
+            out = np.full(index.shape, -1, dtype=np.int64)
+            out[used] = inverse
+            return values[kept], out
+
+        vertices, tri = compact(self.vertices, self.faces[faces])
+        normals, face_normals = compact(self.normals, self.face_normals[faces])
+        uvs, face_uvs = compact(self.uvs, self.face_uvs[faces])
+        return replace(self, vertices=vertices, faces=tri, normals=normals, face_normals=face_normals,
+                       uvs=uvs, face_uvs=face_uvs, face_materials=self.face_materials[faces])
 
     def with_vertices(self, vertices: np.ndarray) -> SurfaceMesh:
         """Same topology, UVs and materials on new (V, 3) vertex positions."""

@@ -21,17 +21,21 @@ import numpy as np
 import typer
 from rich.console import Console
 from rich.logging import RichHandler
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from artiaug.errors import ArtiaugError
 from artiaug.io.dataset import read_meta
 from artiaug.io.workfolder import (
+    ANIMATION_DIR,
+    CARD_FILE,
     DECOMPOSE_FILE,
     INGEST_FILE,
     MODEL_FILE,
     REPORT_FILE,
     SETTINGS_FILE,
+    SHEET_DIR,
     SYNC_FILE,
     TRAIN_FILE,
     read_json,
@@ -54,6 +58,21 @@ CategoryOption = Annotated[str | None, typer.Option("--category", help="Category
 SettingsOption = Annotated[Path | None, typer.Option("--settings",
                                                      help="Settings file (default: pipelines/<category>.toml).")]
 DeviceOption = Annotated[str, typer.Option("--device", help="auto (a GPU when present), cpu or cuda.")]
+FormatOption = Annotated[str | None, typer.Option("--format", help="urdf, mjcf or urdf,mjcf: mjcf writes model.xml "
+                                                                   "beside each mobility.urdf (always written).")]
+FORMATS = ("urdf", "mjcf")
+
+
+def _mjcf(formats: str | None) -> bool | None:
+    """Whether ``--format`` asks for MJCF (``None`` where it was not given; every folder has its URDF,
+    which validation reads); a format other than urdf and mjcf is a one-line error."""
+    if formats is None:
+        return None
+    asked = [f.strip().lower() for f in formats.split(",") if f.strip()]
+    if not asked or any(f not in FORMATS for f in asked):
+        raise ArtiaugError(f"--format {formats!r} cannot be used", element="--format",
+                           fix="use urdf, mjcf or urdf,mjcf")
+    return "mjcf" in asked
 
 
 @app.callback()
@@ -83,7 +102,7 @@ def _command(fn: Callable[..., Any]) -> Callable[..., Any]:
         try:
             return fn(*args, **kwargs)
         except ArtiaugError as exc:
-            console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+            console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
             raise typer.Exit(2) from None
         except (KeyboardInterrupt, Stopped) as exc:
             name = "SIGTERM" if isinstance(exc, Stopped) else "interrupted"
@@ -217,6 +236,8 @@ def convert(
     out_dir: Annotated[Path, typer.Argument(help="Folder to write (must not exist unless --force).")],
     force: Annotated[bool, typer.Option(help="Replace an existing output folder.")] = False,
     density: Annotated[float, typer.Option(help="Density for link masses, kg/m^3.")] = 500.0,
+    damping_time: Annotated[float, typer.Option(help="Seconds in which joint damping slows what a joint carries "
+                                                     "to 1/e of its speed; 0 for no damping.")] = 1.0,
     collision: Annotated[convert_stage.Collision, typer.Option(help="pieces (convex pieces per link) or hull "
                                                                     "(one per visual).")]
     = "pieces",
@@ -230,6 +251,7 @@ def convert(
                                                    "other to where contact begins (recorded in meta.json).")]
     = False,
     settings: SettingsOption = None,
+    formats: FormatOption = None,
 ) -> None:
     """Write one object back, shape unchanged, as a sim-ready URDF + OBJ folder.
 
@@ -241,11 +263,11 @@ def convert(
     decompose = load_settings(str(read_meta(object_dir).get("model_cat", "")), settings).decompose
     decompose = replace(decompose, threshold=decompose.threshold if threshold is None else threshold,
                         max_convex_hull=max_pieces or decompose.max_convex_hull)
+    config, mjcf = SimReadyConfig(density=density, damping_time=damping_time), bool(_mjcf(formats))
     with _progress("convert", None) as step:
-        out = convert_stage.convert(object_dir, out_dir, config=SimReadyConfig(density=density), force=force,
-                                    collision=collision, decompose_config=decompose,
-                                    refine=convert_stage.FINE_PIECES if refine else None, trim=trim_limits,
-                                    progress=step.note)
+        out = convert_stage.convert(object_dir, out_dir, config=config, force=force, collision=collision,
+                                    decompose_config=decompose, refine=convert_stage.FINE_PIECES if refine else None,
+                                    trim=trim_limits, progress=step.note, mjcf=mjcf)
     console.print(f"wrote {out}")
 
 
@@ -259,6 +281,8 @@ def validate(
     pybullet: Annotated[bool, typer.Option(help="Also load each asset in PyBullet.")] = True,
     sapien: Annotated[bool, typer.Option(help="Also load each asset in SAPIEN 3 (pip install "
                                               "'artiaug\\[sapien]').")] = False,
+    genesis: Annotated[bool, typer.Option(help="Also load each asset in Genesis (pip install "
+                                               "'artiaug\\[genesis]').")] = False,
     contacts: Annotated[Contacts, typer.Option(help="geoms (every pair of collision meshes) or bodies (deepest "
                                                "contact per body pair).")] = "geoms",
     others: Annotated[Others, typer.Option(help="Where the other joints sit while one sweeps: limits (at rest, "
@@ -267,13 +291,13 @@ def validate(
                                                         "collision pieces): each sweep's starting pose may be no "
                                                         "deeper than the reference's.")] = None,
 ) -> None:
-    """Load in MuJoCo and PyBullet (and SAPIEN), sweep every joint, check penetration and dynamics.
+    """Load in MuJoCo and PyBullet (and SAPIEN, Genesis), sweep every joint, check penetration and dynamics.
 
     Without --reference, penetration already there at rest is listed (the 'at rest' column) and fails only
     beyond 5% of the diagonal, a part inside another.
     """
-    config = ValidateConfig(steps=steps, tolerance=tolerance, pybullet=pybullet, sapien=sapien, contacts=contacts,
-                            others=others)
+    config = ValidateConfig(steps=steps, tolerance=tolerance, pybullet=pybullet, sapien=sapien, genesis=genesis,
+                            contacts=contacts, others=others)
     with _progress("validate", len(asset_dirs)) as step:
         reports = convert_stage.validate(asset_dirs, config, progress=step, reference=reference, detail=step.note)
     table = Table(title=f"{sum(r.passed for r in reports)}/{len(reports)} assets pass")
@@ -478,6 +502,7 @@ def sample(
     settings: SettingsOption = None,
     correct: Annotated[bool | None, typer.Option(help="Correct samples whose parts pass through each other "
                                                       "(default: settings, on).")] = None,
+    formats: FormatOption = None,
 ) -> None:
     """Draw codes, deform every reference, export and validate each sample, correct those whose parts pass
     through each other, and draw again for rejected ones up to the attempt cap (failures go to rejected/)."""
@@ -486,8 +511,8 @@ def sample(
 
     work = _work(work, category)
     ingested = ingest_stage.read_ingest(work)
-    resolved = _with_correction(load_settings(ingested.category, settings, per_shape=per_shape, seed=seed),
-                                correct)
+    resolved = _with_correction(load_settings(ingested.category, settings, per_shape=per_shape, seed=seed,
+                                              mjcf=_mjcf(formats)), correct)
     members = _members(work) if mode == "scaling" else read_json(work / SYNC_FILE)["members"]
     folders = ingested.folders
     out = out or Path("out") / ingested.category
@@ -558,14 +583,18 @@ def augment(
     force: Annotated[bool, typer.Option(help="Replace an output folder made with other settings.")] = False,
     correct: Annotated[bool | None, typer.Option(help="Correct samples whose parts pass through each other "
                                                       "(default: settings, on).")] = None,
+    formats: FormatOption = None,
+    animations: Annotated[bool, typer.Option(help="Sweep animations (GIF) of each reference and its first samples "
+                                                  "(how many: settings, 3).")] = True,
 ) -> None:
-    """All stages: ingest, decompose, train, sync, sample (validated and corrected), contact sheets, report."""
+    """All stages: ingest, decompose, train, sync, sample (validated and corrected), contact sheets, sweep
+    animations, the dataset card (README.md) and the report."""
     # deferred: it loads torch (seconds), which --help and the light commands do without
     from artiaug.stages.augment import augment as run
     from artiaug.stages.sample import SampleRecord
 
-    resolved = _with_correction(load_settings(category, settings, shots=shots, per_shape=per_shape, seed=seed),
-                                correct)
+    resolved = _with_correction(load_settings(category, settings, shots=shots, per_shape=per_shape, seed=seed,
+                                              mjcf=_mjcf(formats), animations=None if animations else 0), correct)
     out = out or Path("out") / category
     with _stages() as start:
         bar: list[Callable[[str], None]] = []
@@ -588,8 +617,8 @@ def augment(
                   f"({summary.first_try} first try, {summary.corrected} corrected, {summary.trimmed} trimmed)",
                   records)
     _skipped(summary.skipped)
-    console.print(f"shots {', '.join(summary.shots)}; samples in {out}, contact sheets in {out / 'contact_sheets'}; "
-                  f"wrote {out / REPORT_FILE}")
+    console.print(f"shots {', '.join(summary.shots)}; samples in {out}, contact sheets in {out / SHEET_DIR}, "
+                  f"animations in {out / ANIMATION_DIR}; wrote {out / CARD_FILE} and {out / REPORT_FILE}")
 
 
 @app.command()

@@ -9,33 +9,19 @@ materials: a textured material shows its texture, any other its diffuse colour.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
-from artiaug.asset import Asset, Material, SurfaceMesh
+from artiaug.asset import GREY, MIN_VISIBLE_AREA, Asset, SurfaceMesh
 from artiaug.errors import ArtiaugError
+from artiaug.transforms import apply, invert
 
 
 class RenderError(ArtiaugError):
     """No offscreen OpenGL context, or a scene MuJoCo will not compile."""
-
-
-def _rgba(material: Material | None) -> list[float]:
-    if material is not None:
-        for key, value in material.statements:
-            if key == "Kd":
-                rgb = [float(v) for v in value.split()[:3]]
-                if len(rgb) == 3:
-                    return [*rgb, 1.0]
-    return [0.7, 0.7, 0.7, 1.0]
-
-
-def _texture(material: Material | None) -> Path | None:
-    if material is None:
-        return None
-    found = dict(material.textures)
-    return found.get("map_Kd") or next(iter(found.values()), None)
 
 
 def _submeshes(mesh: SurfaceMesh) -> list[tuple[int, np.ndarray]]:
@@ -55,13 +41,11 @@ LINK_MARK = "@"
 """Separates a scene geom's own name from the link it shows (``m3@link_0``)."""
 
 
-def scene(asset: Asset):
-    """An MjSpec holding every visual mesh of ``asset`` at rest, with its materials and textures; each
-    geom is named after the link it shows (see :data:`LINK_MARK`)."""
+def stage(spec) -> None:
+    """Give the MjSpec ``spec`` the pictures' lights, sky and field of view (every picture here is
+    taken on this stage, so pictures of one asset from two files compare pixel for pixel)."""
     import mujoco
-    from PIL import Image
 
-    spec = mujoco.MjSpec()
     spec.visual.global_.offwidth, spec.visual.global_.offheight = 1024, 1024
     spec.visual.global_.fovy = FOVY
     spec.visual.headlight.ambient = [0.45, 0.45, 0.45]
@@ -70,15 +54,28 @@ def scene(asset: Asset):
                            builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, width=64, height=64)
     sky.rgb1, sky.rgb2 = [1.0, 1.0, 1.0], [0.82, 0.86, 0.92]
     spec.worldbody.add_light(pos=[0.0, 0.0, 10.0], dir=[0.0, 0.0, -1.0], diffuse=[0.4, 0.4, 0.4])
+
+
+def scene(asset: Asset):
+    """An MjSpec holding every visual mesh of ``asset``, with its materials and textures, on
+    :func:`stage`. Each link is a mocap body, at rest where its pose is the identity (the meshes
+    are in the object frame at rest), so a pose is shown by moving the bodies; each geom is named
+    after the link it shows (see :data:`LINK_MARK`)."""
+    import mujoco
+    from PIL import Image
+
+    spec = mujoco.MjSpec()
+    spec.modelname = asset.name
+    stage(spec)
     textures: dict[Path, str] = {}
     count = 0
     for link in asset.links.values():
+        body = spec.worldbody.add_body(mocap=True)  # body i + 1 shows link i of asset.links
         for visual in link.visuals:
             mesh = visual.mesh
             for material_index, faces in _submeshes(mesh):
-                tri = mesh.vertices[mesh.faces[faces]]
-                if np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum() < 2e-12:
-                    continue  # nothing to see (under a square micrometre), and MuJoCo refuses it
+                if mesh.select(faces).area < MIN_VISIBLE_AREA:
+                    continue  # nothing to see, and MuJoCo refuses it
                 material = mesh.materials[material_index] if material_index >= 0 else None
                 used, inverse = np.unique(mesh.faces[faces], return_inverse=True)
                 vertices = mesh.vertices[used]
@@ -90,9 +87,10 @@ def scene(asset: Asset):
                 m.uservert = vertices.astype(np.float32).ravel().tolist()
                 m.userface = inverse.reshape(-1, 3).astype(np.int32).ravel().tolist()
                 m.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
-                geom = spec.worldbody.add_geom(name=f"{name}{LINK_MARK}{link.name}", type=mujoco.mjtGeom.mjGEOM_MESH,
-                                               meshname=name, contype=0, conaffinity=0, rgba=_rgba(material))
-                source = _texture(material)
+                geom = body.add_geom(name=f"{name}{LINK_MARK}{link.name}", type=mujoco.mjtGeom.mjGEOM_MESH,
+                                     meshname=name, contype=0, conaffinity=0,
+                                     rgba=list(material.rgba if material else GREY))
+                source = material.texture if material else None
                 face_uvs = mesh.face_uvs[faces]
                 if source is not None and source.is_file() and len(mesh.uvs) and (face_uvs >= 0).all():
                     m.usertexcoord = mesh.uvs.astype(np.float32).ravel().tolist()
@@ -113,14 +111,18 @@ def scene(asset: Asset):
 def framing(*assets: Asset, azimuth: float = SHEET_VIEW[0], elevation: float = SHEET_VIEW[1]
             ) -> tuple[np.ndarray, float]:
     """Camera target (3,) and distance (metres) that fit every one of ``assets`` in a picture seen
-    from ``azimuth`` and ``elevation`` (degrees, MuJoCo's free-camera convention).
+    from ``azimuth`` and ``elevation`` (degrees, MuJoCo's free-camera convention): see :func:`framing_points`."""
+    return framing_points(np.concatenate([a.all_vertices() for a in assets]), azimuth, elevation)
 
-    The camera looks at the centre of their joint bounding box from the least distance at which
+
+def framing_points(points: np.ndarray, azimuth: float, elevation: float) -> tuple[np.ndarray, float]:
+    """Camera target (3,) and distance (metres) that fit (N, 3) ``points`` (metres) in a picture.
+
+    The camera looks at the centre of their bounding box from the least distance at which
     every corner of the box falls inside the field of view (:data:`FOVY`; the pictures are
     square), with a border of 8% of the half-width.
     """
-    vertices = np.concatenate([a.all_vertices() for a in assets])
-    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    lo, hi = points.min(axis=0), points.max(axis=0)
     centre = (lo + hi) / 2
     az, el = np.radians(azimuth), np.radians(elevation)
     forward = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
@@ -138,7 +140,9 @@ def render(asset: Asset, size: int = 256, azimuth: float = SHEET_VIEW[0], elevat
            frame: tuple[np.ndarray, float] | None = None) -> np.ndarray:
     """(size, size, 3) uint8 picture of ``asset`` at rest, framed on ``frame`` (default: its own
     :func:`framing`; pass another object's to compare sizes)."""
-    return _render(asset, size, azimuth, elevation, frame)[0]
+    frame = frame or framing(asset, azimuth=azimuth, elevation=elevation)
+    with camera(scene(asset), size) as shoot:
+        return shoot(azimuth, elevation, frame)[0]
 
 
 def part_colours(asset: Asset, size: int = 128, views: tuple[tuple[float, float], ...] = VIEWS
@@ -147,52 +151,125 @@ def part_colours(asset: Asset, size: int = 128, views: tuple[tuple[float, float]
     (the links no view shows are left out)."""
     sums: dict[str, np.ndarray] = {}
     counts: dict[str, int] = {}
-    for azimuth, elevation in views:
-        image, links = _render(asset, size, azimuth, elevation, None, segment=True)
-        assert links is not None
-        for link in np.unique(links):
-            if link:
-                seen = links == link
-                sums[link] = sums.get(link, np.zeros(3)) + image[seen].astype(np.float64).sum(axis=0)
-                counts[link] = counts.get(link, 0) + int(seen.sum())
+    with camera(scene(asset), size) as shoot:
+        for azimuth, elevation in views:
+            image, links = shoot(azimuth, elevation, framing(asset, azimuth=azimuth, elevation=elevation),
+                                 segment=True)
+            assert links is not None
+            for link in np.unique(links):
+                if link:
+                    seen = links == link
+                    sums[link] = sums.get(link, np.zeros(3)) + image[seen].astype(np.float64).sum(axis=0)
+                    counts[link] = counts.get(link, 0) + int(seen.sum())
     return {link: sums[link] / counts[link] for link in sums}
 
 
-def _render(asset: Asset, size: int, azimuth: float, elevation: float, frame: tuple[np.ndarray, float] | None,
-            segment: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
-    """The picture and, with ``segment``, (size, size) the link each pixel shows ("" for none)."""
+def sweep_poses(asset: Asset, steps: int) -> list[dict[str, float]]:
+    """The poses of a sweep animation, {joint name: value} (radians or metres) each: every movable joint
+    in turn, the others at rest (0 clipped into their limits), from rest to its lower limit, to its
+    upper and back to rest in about ``steps`` frames (a continuous joint turns once round)."""
+    rest = {j.name: float(np.clip(0.0, j.lower, j.upper)) if j.limited else 0.0 for j in asset.movable_joints()}
+    poses: list[dict[str, float]] = []
+    for joint in asset.movable_joints():
+        start = rest[joint.name]
+        stops = [start, joint.lower, joint.upper, start] if joint.limited else [start, start + 2 * np.pi]
+        legs = np.abs(np.diff(stops))
+        if legs.sum() <= 0:
+            continue
+        for k in range(len(legs)):
+            count = max(1, round(steps * legs[k] / legs.sum()))
+            for t in np.linspace(0.0, 1.0, count, endpoint=False):
+                poses.append({**rest, joint.name: float(stops[k] + t * (stops[k + 1] - stops[k]))})
+    return poses or [rest]
+
+
+def _motions(asset: Asset, pose: dict[str, float]) -> dict[str, np.ndarray]:
+    """Link -> (4, 4) object-frame motion from rest (all joints at 0, as the meshes are stored) to ``pose``."""
+    rest, posed = asset.link_transforms(), asset.link_transforms(pose)
+    return {name: posed[name] @ invert(rest[name]) for name in asset.links}
+
+
+def animation(asset: Asset, size: int = 192, steps: int = 24, azimuth: float = SHEET_VIEW[0],
+              elevation: float = SHEET_VIEW[1]) -> list[np.ndarray]:
+    """(size, size, 3) uint8 frames of ``asset`` moving each movable joint through its range
+    (:func:`sweep_poses`), all framed on every pose's bounding box, so the camera stands still."""
+    poses = sweep_poses(asset, steps)
+    boxes = {}
+    for name, link in asset.links.items():
+        if link.visuals:
+            points = np.concatenate([v.mesh.vertices for v in link.visuals])
+            lo, hi = points.min(axis=0), points.max(axis=0)
+            boxes[name] = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    motions = [_motions(asset, pose) for pose in poses]
+    corners = np.concatenate([apply(m[name], box) for m in motions for name, box in boxes.items()])
+    frame = framing_points(corners, azimuth, elevation)
+    order = list(asset.links)
+    with camera(scene(asset), size) as shoot:
+        return [shoot(azimuth, elevation, frame, [m[name] for name in order])[0] for m in motions]
+
+
+def write_animation(frames: list[np.ndarray], path: Path, seconds: float = 3.0) -> Path:
+    """Write (H, W, 3) uint8 ``frames`` as an animated GIF that loops, the whole lasting about ``seconds``."""
+    from PIL import Image
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    images = [Image.fromarray(f, "RGB") for f in frames]
+    duration = max(20, round(1000 * seconds / len(images)))
+    images[0].save(path, format="GIF", save_all=True, append_images=images[1:], duration=duration, loop=0,
+                   optimize=True)
+    return path
+
+
+Shoot = Callable[..., tuple[np.ndarray, np.ndarray | None]]
+"""``shoot(azimuth, elevation, frame, motions=None, segment=False)`` -> (picture, links or None)."""
+
+
+@contextmanager
+def camera(spec, size: int) -> Iterator[Shoot]:
+    """Compile the scene ``spec`` once and yield ``shoot``: the (size, size, 3) picture from ``azimuth``,
+    ``elevation`` (degrees) and ``frame`` (target, distance), with the link bodies moved by ``motions``
+    ((4, 4) motion from rest of each link, in the order of the asset's links) and, with ``segment``,
+    (size, size) the link each pixel shows ("" for none)."""
     import mujoco
 
     try:
-        model = scene(asset).compile()
+        model = spec.compile()
     except ValueError as exc:
-        raise RenderError(f"cannot build the scene ({exc})", element=asset.name,
+        raise RenderError(f"cannot build the scene ({exc})", element=spec.modelname,
                           fix="validate the asset first") from exc
     data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
-    centre, distance = frame or framing(asset, azimuth=azimuth, elevation=elevation)
-    camera = mujoco.MjvCamera()
-    camera.lookat[:] = centre
-    camera.distance = distance
-    camera.azimuth, camera.elevation = azimuth, elevation
     try:
         renderer = mujoco.Renderer(model, size, size)
     except Exception as exc:  # the GL backends raise assorted types
         raise RenderError(f"no offscreen OpenGL context ({exc})", element=f"MUJOCO_GL={os.environ['MUJOCO_GL']}",
                           fix="install Mesa's EGL (Debian: libegl1 libgl1-mesa-dri) or set MUJOCO_GL=osmesa") from exc
-    try:
-        renderer.update_scene(data, camera=camera)
+    owner = np.array(["", *(model.geom(g).name.rpartition(LINK_MARK)[2] for g in range(model.ngeom))], dtype=object)
+
+    def shoot(azimuth: float, elevation: float, frame: tuple[np.ndarray, float],
+              motions: list[np.ndarray] | None = None, segment: bool = False
+              ) -> tuple[np.ndarray, np.ndarray | None]:
+        for i, motion in enumerate(motions or []):
+            mocap = model.body_mocapid[i + 1]
+            data.mocap_pos[mocap] = motion[:3, 3]
+            mujoco.mju_mat2Quat(data.mocap_quat[mocap], motion[:3, :3].ravel())
+        mujoco.mj_forward(model, data)
+        view = mujoco.MjvCamera()
+        view.lookat[:], view.distance = frame
+        view.azimuth, view.elevation = azimuth, elevation
+        renderer.update_scene(data, camera=view)
         image = renderer.render().copy()
-        links = None
-        if segment:
-            renderer.enable_segmentation_rendering()
-            renderer.update_scene(data, camera=camera)
-            ids = renderer.render()
-            owner = np.array(["", *(model.geom(g).name.rpartition(LINK_MARK)[2] for g in range(model.ngeom))],
-                             dtype=object)
-            geom = np.where(ids[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), ids[..., 0], -1)
-            links = owner[geom + 1]
-        return image, links
+        if not segment:
+            return image, None
+        renderer.enable_segmentation_rendering()
+        renderer.update_scene(data, camera=view)
+        ids = renderer.render()
+        renderer.disable_segmentation_rendering()
+        geom = np.where(ids[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), ids[..., 0], -1)
+        return image, owner[geom + 1]
+
+    try:
+        yield shoot
     finally:
         renderer.close()
 

@@ -92,6 +92,10 @@ class Settings:
             random scaling, which has no reconstructions, is not held to it. Off by default: on
             near-flat parts (laptop lids) the shots' reconstructions are so nearly affine that it
             rejects shapes no one would (see docs/experiments.md).
+        mjcf: also write each sample (and each reference's export) as MJCF, ``model.xml`` beside its
+            URDF (:mod:`artiaug.io.mjcf`); ``--format urdf,mjcf``.
+        animations: samples per reference, the first ones, that get a sweep animation (an animated
+            GIF of every movable joint going through its range) beside the reference's own; 0 for none.
         source: the settings file read, ``None`` for defaults.
     """
 
@@ -110,6 +114,8 @@ class Settings:
     trim: bool = True
     min_kept: float = 0.5
     form: bool = False
+    mjcf: bool = False
+    animations: int = 3
     decompose: DecomposeConfig = field(default_factory=DecomposeConfig)
     train: TrainSettings = field(default_factory=TrainSettings)
     sync: SyncConfig = field(default_factory=SyncConfig)
@@ -211,6 +217,7 @@ def load_settings(category: str, path: Path | None = None, **overrides: Any) -> 
     if settings.attempts < 1 or not 0.0 < settings.min_kept <= 1.0:
         raise ArtiaugError(f"attempts {settings.attempts}, min_kept {settings.min_kept}", element="[augment]",
                            fix="use at least 1 attempt per sample and a min_kept in (0, 1]")
+    check_number(settings.animations, "animations", at_least=0)
     if settings.shots < 2 or settings.per_shape < 1:
         raise ArtiaugError(f"shots {settings.shots}, per_shape {settings.per_shape}", element="--shots/--per-shape",
                            fix="use at least 2 shots and 1 sample per shape")

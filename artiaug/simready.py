@@ -33,18 +33,24 @@ class SimReadyConfig:
             for a renderer's depth buffer to keep it behind the face it backs (at 1e-7 the
             two fought, and textured panels rendered white and striped).
         min_mass: kg, mass given to links with no geometry (helper links).
+        damping_time: seconds; each movable joint is given the damping that slows the parts it
+            carries, spinning or sliding free, to 1/e of their speed in this time (their inertia
+            about the axis, or their mass along it, over this time: :func:`joint_damping`), so a
+            lid or a drawer settles instead of swinging on whatever its size; 0 gives none.
     """
 
     density: float = 500.0
     min_thickness: float = 2e-3
     flat_visual_offset: float = 1e-4
     min_mass: float = 1e-3
+    damping_time: float = 1.0
 
     def __post_init__(self) -> None:
         check_number(self.density, "density", above=0.0)
         check_number(self.min_thickness, "min_thickness", at_least=0.0, below=1.0)
         check_number(self.flat_visual_offset, "flat_visual_offset", at_least=0.0, below=1.0)
         check_number(self.min_mass, "min_mass", above=0.0)
+        check_number(self.damping_time, "damping_time", at_least=0.0)
 
 
 @dataclass(frozen=True)
@@ -210,12 +216,14 @@ class SimReadyAsset:
         collisions: {link name: convex hulls in that link's frame}.
         inertials: {link name: mass properties in that link's frame}.
         visuals: {link name: visual meshes in that link's frame, made loadable}.
+        damping: {movable joint name: viscous damping, N m s/rad (revolute, continuous) or N s/m (prismatic)}.
     """
 
     asset: Asset
     collisions: dict[str, list[Hull]]
     inertials: dict[str, Inertial]
     visuals: dict[str, list[SurfaceMesh]]
+    damping: dict[str, float]
 
 
 def make_sim_ready(asset: Asset, config: SimReadyConfig,
@@ -248,7 +256,35 @@ def make_sim_ready(asset: Asset, config: SimReadyConfig,
     if any(len(kept[n]) < len(link.visuals) for n, link in asset.links.items()):
         asset = replace(asset, links={n: replace(link, visuals=kept[n]) for n, link in asset.links.items()})
     inertials = {name: inertial(collisions.get(name, []), config) for name in asset.links}
-    return SimReadyAsset(asset, collisions, inertials, visuals)
+    return SimReadyAsset(asset, collisions, inertials, visuals, joint_damping(asset, inertials, config.damping_time))
+
+
+def joint_damping(asset: Asset, inertials: dict[str, Inertial], seconds: float) -> dict[str, float]:
+    """{movable joint: damping} that slows what the joint carries to 1/e of its speed in ``seconds``
+    when nothing else acts: the moment of inertia about the joint's axis at rest (N m s/rad, revolute
+    and continuous) or the mass (N s/m, prismatic) of every link below it, over ``seconds``; 0 for all
+    where ``seconds`` is 0. ``inertials`` are in each link's frame."""
+    if seconds <= 0:
+        return {joint.name: 0.0 for joint in asset.movable_joints()}
+    frames = asset.link_transforms()
+    out = {}
+    for joint in asset.movable_joints():
+        to_joint = invert(frames[joint.child])
+        axis = joint.axis / np.linalg.norm(joint.axis)
+        carried = 0.0
+        for name in asset.subtree(joint.child):
+            props = inertials[name]
+            if joint.type == "prismatic":
+                carried += props.mass
+                continue
+            frame = to_joint @ frames[name]
+            rotation = frame[:3, :3]
+            com = apply(frame, props.com[None])[0]
+            off_axis = com - (com @ axis) * axis
+            spin = float(axis @ rotation @ props.inertia @ rotation.T @ axis)
+            carried += spin + props.mass * float(off_axis @ off_axis)
+        out[joint.name] = carried / seconds
+    return out
 
 
 def visual_hulls(asset: Asset, config: SimReadyConfig) -> dict[str, list[Hull]]:

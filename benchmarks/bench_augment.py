@@ -9,7 +9,10 @@ attempts, first-try passes and passes after correction, why the others were
 rejected, the worst part distortion and joint gap of each accepted sample
 (:mod:`artiaug.fidelity`), and the peak memory of the process; then, where SAPIEN is
 installed, how many of all the samples written (rejected ones included) also
-load in SAPIEN (``validate --sapien``'s check, after the memory is taken).
+load in SAPIEN (``validate --sapien``'s check, after the memory is taken). With
+``--format urdf,mjcf``, how many accepted samples' ``model.xml`` compile to what their
+URDF does (the ``load_mjcf`` check, part of their validation). And the sweep animations:
+how many, and the seconds each took to render and write.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import resource
 import shutil
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +32,7 @@ from harness import machine, parser, peak_rss_mb
 
 from artiaug.settings import load_settings
 from artiaug.stages.augment import augment
+from artiaug.validate.mjcf_check import load_mjcf
 from artiaug.validate.sapien_check import load_sapien
 
 
@@ -44,8 +49,9 @@ def main() -> None:
     cli = parser(__doc__)
     cli.add_argument("--category", default="Scissors")
     cli.add_argument("--sheets", type=Path, help="copy the run's contact sheets into this folder")
+    cli.add_argument("--format", default="urdf", choices=("urdf", "urdf,mjcf"), help="what each sample is written as")
     args = cli.parse_args()
-    settings = load_settings(args.category)
+    settings = replace(load_settings(args.category), mjcf=args.format == "urdf,mjcf")
     with tempfile.TemporaryDirectory(prefix="artiaug-bench-") as tmp:
         os.environ["ARTIAUG_CACHE"] = str(Path(tmp) / "cache")
         start = time.perf_counter()
@@ -64,6 +70,11 @@ def main() -> None:
             checks = [load_sapien(Path(s["path"]) / "mobility.urdf") for s in samples]
             sapien = {"loaded": sum(c.passed for c in checks), "of": len(checks),
                       "failures": [c.detail for c in checks if not c.passed]}
+        mjcf: dict | str = "not written"
+        if settings.mjcf:
+            checks = [load_mjcf(Path(s["path"])) for s in samples if s["passed"]]
+            mjcf = {"same_as_urdf": sum(c.passed for c in checks), "of": len(checks),
+                    "failures": [c.detail for c in checks if not c.passed]}
     make = [s["seconds_compose"] + s["seconds_export"] for s in samples]
     result = {
         "benchmark": f"augment {args.category}: cold work folder and piece cache, "
@@ -95,6 +106,10 @@ def main() -> None:
         "peak_rss_mb": peak[0],
         "peak_rss_children_mb": peak[1],
         "sapien": sapien,
+        "mjcf": mjcf,
+        "animations": {"count": len(summary.animations),
+                       "seconds_each": round(summary.stage_seconds.get("animations", 0.0)
+                                             / max(len(summary.animations), 1), 2)},
         "goals": {"total_under_600_s": total < 600,
                   "sample_compose_export_under_0.3_s": float(np.median(make)) < 0.3,
                   "correct_under_0.5_s": float(np.median([s["seconds_correct"] for s in samples])) < 0.5},

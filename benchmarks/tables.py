@@ -90,10 +90,32 @@ def categories_table(path: Path = RESULTS / "categories.json") -> str:
     return "\n".join(rows)
 
 
+def simulators_table(mjcf: Path = RESULTS / "mjcf.json", genesis: Path = RESULTS / "genesis.json",
+                     augment: Path = RESULTS / "augment.json") -> str:
+    """MJCF export and the Genesis load check, on the shared objects and on samples (``docs/experiments.md``)."""
+    m, g, a = (json.loads(p.read_text()) for p in (mjcf, genesis, augment))
+    rows = ["| check | shared objects (converted) | samples | cost |", "|---|---|---|---|"]
+    rows.append(f"| `model.xml` compiles to what `mobility.urdf` does (`load_mjcf`) | {m['same_as_urdf']} of "
+                f"{m['objects']} | {a['mjcf']['same_as_urdf']} of {a['mjcf']['of']} accepted Scissors "
+                f"| {m['extra_s']['median']:.2f} s and {m['extra_bytes_median'] / 1e6:.1f} MB more per object, "
+                "median |")
+    rows.append(f"| `model.xml` rendered beside the asset, mean absolute difference below 3 of 255 "
+                f"| {m['appearance_within_limit']} of {m['objects']} (median {m['appearance']['median']:.2f}, "
+                f"worst {m['appearance']['max']:.2f}) | - | - |")
+    o, s = g["originals"], g["samples"]
+    rows.append(f"| Genesis {g['machine']['genesis']} load, joints and limits as filed, 600 steps per joint "
+                f"finite (`load_genesis`) | {o['passed']} of {o['of']} | {s['passed']} of {s['of']} accepted Scissors "
+                f"| {o['seconds_median']:.1f} s per object, median |")
+    rows.append(f"| sweep animation (GIF, 24 frames of 192 px) | - | {a['animations']['count']} in the Scissors run "
+                f"| {a['animations']['seconds_each']:.2f} s each |")
+    return "\n".join(rows)
+
+
 TABLES: dict[str, tuple[Path, Callable[[], str]]] = {
     "results": (ROOT / "README.md", results_table),
     "correction": (ROOT / "docs" / "experiments.md", correction_table),
     "categories": (ROOT / "docs" / "experiments.md", categories_table),
+    "simulators": (ROOT / "docs" / "experiments.md", simulators_table),
 }
 """Table name -> (the document that holds it, the function that writes it)."""
 

@@ -1,10 +1,15 @@
 """End to end on procedural demo data: every stage, resumption, and the guarantees of the output folder."""
 
+import importlib.util
 import json
+import re
 import shutil
+import subprocess
+import sys
 from dataclasses import replace
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 from typer.testing import CliRunner
@@ -23,6 +28,8 @@ TINY = """
 shots = 3
 per_shape = 2
 sheet = 2
+animations = 1
+mjcf = true
 
 [train]
 epochs = 1
@@ -36,7 +43,7 @@ def _augment_tiny(root: Path) -> str:
     settings = root / "tiny.toml"
     settings.write_text(TINY)
     args = ["augment", "--category", "Scissors", "--out", str(root / "out"), "--work", str(root / "work"),
-            "--settings", str(settings), "--device", "cpu"]
+            "--settings", str(settings), "--device", "cpu", "--format", "urdf,mjcf"]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     return result.output
@@ -78,6 +85,34 @@ def test_augment_writes_validated_textured_samples(augmented):
     sheets = sorted(p.name for p in (out / "contact_sheets").glob("*.png"))
     assert sheets == sorted(f"{s}.png" for s in resolved["shots"])
     assert "6 samples accepted of" in " ".join(output.split())
+
+
+def test_augment_writes_mjcf_animations_and_a_dataset_card_whose_code_runs(augmented):
+    _, out, _, _ = augmented
+    report = json.loads((out / "report.json").read_text())
+    passed = [Path(s["path"]) for s in report["samples"] if s["passed"]]
+    for folder in passed:
+        model = mujoco.MjModel.from_xml_path(str(folder / "model.xml"))
+        assert model.njnt == len(load_object(folder).movable_joints()) and model.ntex >= 1
+    shots = report["summary"]["shots"]
+    firsts = [next(p.name for p in passed if json.loads((p / "meta.json").read_text())["artiaug"]["reference"] == s)
+              for s in shots]
+    assert sorted(p.name for p in (out / "animations").glob("*.gif")) == sorted(f"{n}.gif" for n in shots + firsts)
+    card = (out / "README.md").read_text()
+    assert "6 of" in card and all(f"](contact_sheets/{s}.png)" in card for s in shots)
+    assert all(f"](animations/{n}.gif)" in card for n in shots + firsts) and "demo objects" in card
+    blocks = re.findall(r"### (\w+)\n\n```python\n(.*?)```", card, re.S)
+    assert [name for name, _ in blocks] == ["MuJoCo", "PyBullet", "SAPIEN", "Genesis"]
+    ran = []
+    for name, code in blocks:
+        module = {"MuJoCo": "mujoco", "PyBullet": "pybullet", "SAPIEN": "sapien", "Genesis": "genesis"}[name]
+        if name in ("SAPIEN", "Genesis") and importlib.util.find_spec(module) is None:
+            continue  # optional simulators: their code runs where they are installed
+        done = subprocess.run([sys.executable, "-c", code], cwd=out, capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0, (name, done.stderr[-2000:])
+        assert "joints" in done.stdout
+        ran.append(name)
+    assert {"MuJoCo", "PyBullet"} <= set(ran)
 
 
 def test_a_sample_that_passes_while_grazing_is_polished_and_never_traded_for_a_failing_one(augmented):

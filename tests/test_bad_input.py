@@ -124,6 +124,8 @@ BAD_NUMBERS = [
     (["validate", "{obj}", "--steps", "0"], "--steps"),
     (["convert", "{obj}", "{out}", "--density", "-1"], "--density"),
     (["convert", "{obj}", "{out}", "--density", "inf"], "--density"),
+    (["convert", "{obj}", "{out}", "--damping-time", "-1"], "--damping-time"),
+    (["convert", "{obj}", "{out}", "--damping-time", "nan"], "--damping-time"),
     (["convert", "{obj}", "{out}", "--threshold", "0"], "--threshold"),
     (["convert", "{obj}", "{out}", "--threshold", "nan"], "--threshold"),
     (["convert", "{obj}", "{out}", "--threshold", "5"], "--threshold"),

@@ -88,9 +88,9 @@ def test_a_second_run_writing_the_same_output_loses_neither(tmp_path: Path, monk
     out = tmp_path / "out"
     original = export._write_folder
 
-    def while_another_run_finishes(sim, folder, provenance):  # the other run renames its folder into place
-        original(sim, folder, provenance)
-        original(sim, out, {"run": "first"})
+    def while_another_run_finishes(sim, folder, provenance, mjcf):  # the other run renames its folder into place
+        original(sim, folder, provenance, mjcf)
+        original(sim, out, {"run": "first"}, mjcf)
 
     monkeypatch.setattr(export, "_write_folder", while_another_run_finishes)
     with pytest.raises(ExportError, match="already exists"):
@@ -130,10 +130,10 @@ def test_sigterm_while_writing_leaves_no_staging_folder(tmp_path: Path, monkeypa
     write_hinge(tmp_path / "src")
     original = export._write_folder
 
-    def killed_halfway(sim, folder, provenance):
+    def killed_halfway(sim, folder, provenance, mjcf):
         (folder / "textured_objs").mkdir(parents=True)
         os.kill(os.getpid(), signal.SIGTERM)
-        original(sim, folder, provenance)
+        original(sim, folder, provenance, mjcf)
 
     monkeypatch.setattr(export, "_write_folder", killed_halfway)
     result = runner.invoke(app, ["convert", str(tmp_path / "src"), str(tmp_path / "out"), "--collision", "hull"])

@@ -1,6 +1,7 @@
 """Validation on tiny objects whose answer is known: a lid that swings into a post, and one that does not."""
 
 import dataclasses
+import importlib.util
 import os
 import re
 from pathlib import Path
@@ -243,3 +244,28 @@ def test_convert_tells_its_progress(tmp_path: Path):
     notes: list[str] = []
     convert(write_hinge(tmp_path / "o"), tmp_path / "out", collision="hull", progress=notes.append)
     assert notes[0] == "reading" and "hulls" in notes and notes[-1] == "writing"
+
+
+GENESIS = importlib.util.find_spec("genesis") is not None
+
+
+@pytest.mark.skipif(not GENESIS, reason="Genesis is not installed (pip install 'artiaug[genesis]')")
+def test_genesis_loads_a_converted_object_with_the_files_joints_and_limits(tmp_path: Path):
+    from artiaug.validate.genesis_check import load_genesis
+
+    folder = convert(write_hinge(tmp_path / "hinge"), tmp_path / "out", collision="hull")
+    check = load_genesis(folder / "mobility.urdf", steps=20)
+    assert check.passed and "1 movable joints, limits match" in check.detail, check.detail
+    report = validate_asset(folder, ValidateConfig(genesis=True, pybullet=False))
+    assert [c.name for c in report.checks][-1] == "load_genesis" and report.passed
+
+
+@pytest.mark.skipif(GENESIS, reason="Genesis is installed: the missing-extra message cannot be shown")
+def test_validate_genesis_without_genesis_is_one_line_naming_the_extra(tmp_path: Path):
+    from typer.testing import CliRunner
+
+    from artiaug.cli import app
+
+    folder = convert(write_hinge(tmp_path / "hinge"), tmp_path / "out", collision="hull")
+    result = CliRunner().invoke(app, ["validate", str(folder), "--genesis"])
+    assert result.exit_code == 2 and "artiaug[genesis]" in result.output and "Traceback" not in result.output

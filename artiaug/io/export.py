@@ -8,6 +8,7 @@ Layout::
     OUT/images/*                  every texture the materials reference
     OUT/meta.json                 source id, category, provenance
     OUT/semantics.txt             link motion and label, as in PartNet-Mobility
+    OUT/model.xml                 with ``mjcf``: the same asset as MJCF (see :mod:`artiaug.io.mjcf`)
 
 The folder is written under a temporary name beside OUT and renamed into place,
 so a failure leaves no half-written output.
@@ -28,6 +29,7 @@ from lxml import etree
 from artiaug import __version__
 from artiaug.asset import Asset
 from artiaug.errors import ArtiaugError, ExportError
+from artiaug.io.mjcf import write_mjcf
 from artiaug.io.obj import write_obj
 from artiaug.io.urdf import parse_xml
 from artiaug.simready import Hull, Inertial, SimReadyAsset
@@ -77,8 +79,9 @@ def _mesh_element(parent: etree._Element, tag: str, filename: str, name: str | N
 
 
 def build_urdf(asset: Asset, inertials: dict[str, Inertial], visual_files: dict[str, list[str]],
-               collision_files: dict[str, list[str]]) -> etree._ElementTree:
-    """The URDF tree: template skeleton + links (inertial, visuals, collisions) + joints."""
+               collision_files: dict[str, list[str]], damping: dict[str, float]) -> etree._ElementTree:
+    """The URDF tree: template skeleton + links (inertial, visuals, collisions) + joints (with
+    ``<dynamics damping>`` where ``damping`` gives a joint some)."""
     robot = parse_xml(template_path())
     robot.set("name", asset.name)
     used: set[str] = set()
@@ -100,6 +103,8 @@ def build_urdf(asset: Asset, inertials: dict[str, Inertial], visual_files: dict[
         if joint.type in ("revolute", "prismatic"):
             etree.SubElement(node, "limit", lower=_num(joint.lower), upper=_num(joint.upper),
                              effort=_num(joint.effort), velocity=_num(joint.velocity))
+        if damping.get(joint.name, 0.0) > 0:
+            etree.SubElement(node, "dynamics", damping=f"{damping[joint.name]:.12g}")
     etree.indent(robot, space="  ")
     return etree.ElementTree(robot)
 
@@ -151,7 +156,7 @@ def _write_hull(hull: Hull, path: Path) -> None:
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
 
 
-def _write_folder(sim: SimReadyAsset, folder: Path, provenance: dict) -> None:
+def _write_folder(sim: SimReadyAsset, folder: Path, provenance: dict, mjcf: bool) -> None:
     asset = sim.asset
     (folder / MESH_DIR).mkdir(parents=True)
     textures: dict[Path, str] = {}
@@ -185,7 +190,7 @@ def _write_folder(sim: SimReadyAsset, folder: Path, provenance: dict) -> None:
             base = f"{stem}-collision-{i}"
             _write_hull(hull, folder / MESH_DIR / f"{base}.obj")
             collision_files[name].append(f"{MESH_DIR}/{base}.obj")
-    tree = build_urdf(asset, sim.inertials, visual_files, collision_files)
+    tree = build_urdf(asset, sim.inertials, visual_files, collision_files, sim.damping)
     tree.write(str(folder / "mobility.urdf"), xml_declaration=True, encoding="utf-8", pretty_print=True)
     meta = {k: v for k, v in asset.meta.items() if k not in ("artiaug",)}
     meta.update({"model_cat": asset.category, "source_id": asset.object_id,
@@ -194,6 +199,8 @@ def _write_folder(sim: SimReadyAsset, folder: Path, provenance: dict) -> None:
     lines = [f"{name} {link.motion or _motion(asset, name)} {link.label}"
              for name, link in asset.links.items() if link.label]
     (folder / "semantics.txt").write_text("\n".join(lines) + ("\n" if lines else ""), encoding="utf-8")
+    if mjcf:
+        write_mjcf(sim, folder, visual_files, collision_files, {s: f"{IMAGE_DIR}/{n}" for s, n in textures.items()})
 
 
 def _motion(asset: Asset, link: str) -> str:
@@ -222,8 +229,9 @@ def _alive(pid: int) -> bool:
 
 
 def write_asset(sim: SimReadyAsset, out: Path, *, force: bool = False, provenance: dict | None = None,
-                check: Callable[[Path], None] | None = None) -> Path:
-    """Write ``sim`` as the folder ``out``; refuses to replace an existing one unless ``force``.
+                check: Callable[[Path], None] | None = None, mjcf: bool = False) -> Path:
+    """Write ``sim`` as the folder ``out`` (with ``mjcf``, its ``model.xml`` too); refuses to replace an
+    existing one unless ``force``.
 
     ``check(folder)``, given, runs on the written folder before it takes ``out``'s place; what it raises
     (an :class:`ArtiaugError`) leaves ``out`` as it was.
@@ -244,7 +252,7 @@ def write_asset(sim: SimReadyAsset, out: Path, *, force: bool = False, provenanc
     _clear_stale_staging(out)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.{os.getpid()}.", suffix=".tmp", dir=out.parent))
     try:
-        _write_folder(sim, staging / "asset", provenance or {})
+        _write_folder(sim, staging / "asset", provenance or {}, mjcf)
         if check is not None:
             check(staging / "asset")
         if force and out.exists():

@@ -6,21 +6,26 @@ import logging
 import shutil
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
+from artiaug.card import CardFacts, ReferenceCounts, dataset_card
 from artiaug.errors import ArtiaugError
 from artiaug.io.dataset import load_object
 from artiaug.io.paths import keep_apart
 from artiaug.io.workfolder import (
+    ANIMATION_DIR,
+    CARD_FILE,
     REPORT_FILE,
     SETTINGS_FILE,
     SHEET_DIR,
+    atomic_file,
     current,
     digest,
     read_json,
     write_json,
 )
-from artiaug.render import RenderError, contact_sheet, framing, render, write_png
+from artiaug.render import RenderError, animation, contact_sheet, framing, render, write_animation, write_png
 from artiaug.settings import Settings
 from artiaug.stages import Stages, quiet
 from artiaug.stages.ingest import default_work, demo_data, ingest, split
@@ -41,7 +46,7 @@ class AugmentSummary:
             after correction (trimming aside), ``trimmed`` passed with a joint range trimmed;
             ``reasons`` counts rejections by failed check.
         stage_seconds: wall time of each stage.
-        sheets: the contact sheets written.
+        sheets: the contact sheets written; ``animations`` the sweep animations.
         skipped: references that could not be sampled, with why (the other references carry on).
     """
 
@@ -59,6 +64,7 @@ class AugmentSummary:
     reasons: dict[str, int] = field(default_factory=dict)
     stage_seconds: dict[str, float] = field(default_factory=dict)
     sheets: list[str] = field(default_factory=list)
+    animations: list[str] = field(default_factory=list)
     skipped: dict[str, str] = field(default_factory=dict)
 
 
@@ -80,10 +86,43 @@ def write_sheets(out: Path, references: dict[str, Path], records: list[SampleRec
     return written
 
 
+def write_animations(out: Path, references: dict[str, Path], records: list[SampleRecord], count: int) -> list[Path]:
+    """A sweep animation (:func:`artiaug.render.animation`) of each reference and of its first ``count``
+    accepted samples, as ``out/animations/<name>.gif``."""
+    written = []
+    for ref_id, folder in references.items():
+        mine = [Path(r.path) for r in records if r.reference == ref_id and r.passed][:count]
+        for name, path in [(ref_id, folder), *((p.name, p) for p in mine)]:
+            try:
+                frames = animation(load_object(path))
+            except (RenderError, ArtiaugError) as exc:
+                log.warning("no animation of %s: %s", name, exc)
+                continue
+            written.append(atomic_file(out / ANIMATION_DIR / f"{name}.gif", partial(write_animation, frames)))
+    return written
+
+
+def card_facts(summary: AugmentSummary, records: list[SampleRecord], settings: Settings, demo: bool) -> CardFacts:
+    """What the dataset card of ``summary``'s output folder states; paths relative to that folder."""
+    out = Path(summary.out)
+    counts = []
+    for ref_id in summary.shots:
+        mine = [r for r in records if r.reference == ref_id]
+        fixed = [r for r in mine if r.passed and not r.first_try]
+        counts.append(ReferenceCounts(ref_id, len(mine), sum(r.passed for r in mine), sum(r.first_try for r in mine),
+                                      sum(not r.trimmed for r in fixed), sum(bool(r.trimmed) for r in fixed),
+                                      rejection_reasons(mine)))
+    example = next((Path(r.path).name for r in records if r.passed), None)
+    return CardFacts(summary.category, settings.seed, settings.per_shape, settings.source, summary.shots, demo,
+                     counts, example, settings.mjcf, [Path(p).relative_to(out).as_posix() for p in summary.sheets],
+                     [Path(p).relative_to(out).as_posix() for p in summary.animations])
+
+
 def augment(data: Path | None, category: str, out: Path, settings: Settings, *, work: Path | None = None,
             device: str = "auto", force: bool = False, stages: Stages | None = None,
             epochs: EpochProgress | None = None) -> AugmentSummary:
-    """Every stage in order: (demo data,) ingest, decompose, train, sync, sample, contact sheets, report.
+    """Every stage in order: (demo data,) ingest, decompose, train, sync, sample, contact sheets, sweep
+    animations, dataset card, report.
 
     ``data`` None runs on procedural demo objects of ``category``. Each stage
     reuses what the work folder already holds for the same inputs and settings,
@@ -97,6 +136,7 @@ def augment(data: Path | None, category: str, out: Path, settings: Settings, *, 
     keep_apart(work, "--work", {"DATA": data}, may_hold=True)
     times: dict[str, float] = {}
     start = time.perf_counter()
+    demo = data is None
     if data is None:
         data = work / "demo-data"
         if not any(data.glob("*/mobility.urdf")):
@@ -132,12 +172,18 @@ def augment(data: Path | None, category: str, out: Path, settings: Settings, *, 
     sheets = write_sheets(out, {r: f for r, f in references.items() if r not in report["skipped"]}, records,
                           settings.sheet)
     times["contact sheets"] = time.perf_counter() - t
+    t = time.perf_counter()
+    animated = write_animations(out, {r: f for r, f in references.items() if r not in report["skipped"]}, records,
+                                settings.animations) if settings.animations else []
+    times["animations"] = time.perf_counter() - t
     fixed = [r for r in records if r.passed and not r.first_try]
     summary = AugmentSummary(category, str(data), str(out), shots, held_out, attempted=len(records),
                              passed=sum(r.passed for r in records), rejected=sum(not r.passed for r in records),
                              first_try=sum(r.first_try for r in records),
                              corrected=sum(not r.trimmed for r in fixed), trimmed=sum(bool(r.trimmed) for r in fixed),
                              reasons=rejection_reasons(records), stage_seconds=times, sheets=[str(p) for p in sheets],
-                             skipped=report["skipped"])
+                             animations=[str(p) for p in animated], skipped=report["skipped"])
+    card = dataset_card(card_facts(summary, records, settings, demo))
+    atomic_file(out / CARD_FILE, lambda staged: staged.write_text(card, encoding="utf-8"))
     write_json(out / REPORT_FILE, {"summary": summary, **report})
     return summary

@@ -41,7 +41,7 @@ FINE_PIECES = DecomposeConfig(threshold=0.02, max_convex_hull=64)
 def convert(object_dir: Path, out: Path, *, config: SimReadyConfig | None = None, force: bool = False,
             collision: str = "pieces", decompose_config: DecomposeConfig | None = None,
             refine: DecomposeConfig | None = FINE_PIECES, validate_config: ValidateConfig | None = None,
-            jobs: int | None = None, trim: bool = False, progress: Progress | None = None) -> Path:
+            jobs: int | None = None, trim: bool = False, progress: Progress | None = None, mjcf: bool = False) -> Path:
     """Ingest one object folder and write it back, shape unchanged, as a sim-ready folder.
 
     ``collision`` is ``pieces`` (convex pieces of each link, from the cache or
@@ -51,7 +51,8 @@ def convert(object_dir: Path, out: Path, *, config: SimReadyConfig | None = None
     with ``refine``, since coarse pieces bridge gaps that the meshes keep open.
     With ``trim``, joints whose sweep still penetrates have their limits trimmed
     to where contact begins (:func:`~artiaug.validate.trim.trim_limits`); ``meta.json``
-    records what each gave up. ``progress`` is told what it is doing (``decomposed 7304/lid``).
+    records what each gave up. ``progress`` is told what it is doing (``decomposed 7304/lid``). With
+    ``mjcf``, the folder holds the asset as MJCF too (``model.xml``).
     """
     note = progress or (lambda what: None)
     if collision not in COLLISION_MODES:
@@ -86,7 +87,7 @@ def convert(object_dir: Path, out: Path, *, config: SimReadyConfig | None = None
         sim = replace(sim, asset=trimmed)
     note("writing")
     return write_asset(sim, out, force=force, provenance=provenance,
-                       check=lambda written: loads_in_mujoco(written, out))
+                       check=lambda written: loads_in_mujoco(written, out), mjcf=mjcf)
 
 
 def loads_in_mujoco(folder: Path, name: Path) -> None:

@@ -268,7 +268,7 @@ def stage(asset: Asset, pieces: list[Hull], piece_link: list[str], folder: Path,
     against the ``reference``'s starting-pose contacts."""
     start = time.perf_counter()
     sim = make_sim_ready(asset, SimReadyConfig(), collisions=_pieces_by_link(asset, pieces, piece_link))
-    write_asset(sim, folder, force=True, provenance=provenance)
+    write_asset(sim, folder, force=True, provenance=provenance, mjcf=settings.mjcf)
     exported = time.perf_counter()
     try:
         report = validate_asset(folder, settings.validate, reference=reference)

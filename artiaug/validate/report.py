@@ -26,6 +26,7 @@ class ValidateConfig:
         dynamics_steps: ``mj_step`` calls of the driven dynamics check.
         pybullet: also load the asset in PyBullet (DIRECT mode).
         sapien: also load the asset in SAPIEN 3 (CPU physics, no renderer; an optional dependency).
+        genesis: also load the asset in Genesis (its CPU backend, or a GPU; an optional dependency).
         contacts: ``geoms`` measures every pair of collision meshes against its own
             rest state (pieces that were not touching at rest count from zero);
             ``bodies`` only the deepest contact of each body pair, a looser check
@@ -52,6 +53,7 @@ class ValidateConfig:
     dynamics_steps: int = 300
     pybullet: bool = True
     sapien: bool = False
+    genesis: bool = False
     contacts: Contacts = "geoms"
     states: tuple[float, ...] = ()
     others: Others = "limits"
@@ -76,6 +78,9 @@ class ValidateConfig:
         if self.sapien and importlib.util.find_spec("sapien") is None:
             raise ValidationError("SAPIEN is not installed", element="--sapien",
                                   fix="pip install 'artiaug[sapien]', or validate without --sapien")
+        if self.genesis and importlib.util.find_spec("genesis") is None:
+            raise ValidationError("Genesis is not installed", element="--genesis",
+                                  fix="pip install 'artiaug[genesis]', or validate without --genesis")
 
 
 def limit_mismatch(joint: Joint, lower: float, upper: float, tolerance: float) -> str | None:
@@ -108,7 +113,8 @@ class Penetration:
 
 @dataclass
 class Check:
-    """One check of one asset: ``name`` (load_mujoco, sweep, rest, dynamics, load_pybullet, load_sapien), outcome,
+    """One check of one asset: ``name`` (load_mujoco, sweep, rest, dynamics, load_mjcf, load_pybullet, load_sapien,
+    load_genesis), outcome,
     details."""
 
     name: str

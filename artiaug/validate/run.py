@@ -16,7 +16,10 @@ import numpy as np
 from artiaug.asset import Joint
 from artiaug.errors import ValidationError
 from artiaug.io.dataset import URDF_NAME
+from artiaug.io.mjcf import MJCF_NAME
 from artiaug.io.urdf import parse_xml, read_joints
+from artiaug.validate.genesis_check import load_genesis
+from artiaug.validate.mjcf_check import load_mjcf
 from artiaug.validate.pybullet_check import load_pybullet
 from artiaug.validate.report import AssetReport, Check, Penetration, ValidateConfig, limit_mismatch
 from artiaug.validate.sapien_check import load_sapien
@@ -706,12 +709,13 @@ def dynamics(model, config: ValidateConfig, report: AssetReport, progress: Note 
                     ramp = 0.5 - 0.5 * np.cos(np.pi * min(1.0, step / (0.6 * steps)))  # 0 -> 1, then held
                     target[k] = j.start + ramp * (goal - j.start)
                     # computed torque: the mass matrix times a PD acceleration, plus the bias forces (gravity,
-                    # Coriolis) of this very state (between the two halves of the step), so every joint follows
-                    # at one bandwidth however heavy what it carries, and the servos of a chain do not fight
+                    # Coriolis) and less the passive ones (joint damping) of this very state (between the two
+                    # halves of the step), so every joint follows at one bandwidth however heavy what it
+                    # carries, and the servos of a chain do not fight
                     mujoco.mj_step1(model, data)
                     wanted[dadr] = omega**2 * (target - data.qpos[qadr]) - 2 * omega * data.qvel[dadr]
                     mujoco.mj_mulM(model, data, force, wanted)
-                    data.qfrc_applied[:] = force + data.qfrc_bias
+                    data.qfrc_applied[:] = force + data.qfrc_bias - data.qfrc_passive
                     mujoco.mj_step2(model, data)
                     if not (np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all()):
                         problems.append(f"NaN in the state at step {step} driving {j.name} to {label}")
@@ -793,6 +797,8 @@ def validate_asset(folder: Path, config: ValidateConfig | None = None,
             report.diagonal = _diagonal(model, data)
             sweep(model, config, report, theirs, progress)
             dynamics(model, config, report, progress)
+        if (folder / MJCF_NAME).is_file():
+            report.checks.append(load_mjcf(folder))
     finally:
         mujoco.set_mju_user_warning(previous)
     report.warnings.extend(messages)
@@ -800,6 +806,8 @@ def validate_asset(folder: Path, config: ValidateConfig | None = None,
         report.checks.append(load_pybullet(urdf))
     if config.sapien:
         report.checks.append(load_sapien(urdf))
+    if config.genesis:
+        report.checks.append(load_genesis(urdf))
     report.passed = all(c.passed for c in report.checks)
     report.seconds = time.perf_counter() - start
     return report
