@@ -92,6 +92,8 @@ class Settings:
             random scaling, which has no reconstructions, is not held to it. Off by default: on
             near-flat parts (laptop lids) the shots' reconstructions are so nearly affine that it
             rejects shapes no one would (see docs/experiments.md).
+        damping_time: seconds in which each joint's damping slows what it carries to 1/e of its speed
+            (:attr:`artiaug.simready.SimReadyConfig.damping_time`); 0 for none.
         mjcf: also write each sample (and each reference's export) as MJCF, ``model.xml`` beside its
             URDF (:mod:`artiaug.io.mjcf`); ``--format urdf,mjcf``.
         animations: samples per reference, the first ones, that get a sweep animation (an animated
@@ -114,6 +116,7 @@ class Settings:
     trim: bool = True
     min_kept: float = 0.5
     form: bool = False
+    damping_time: float = 1.0
     mjcf: bool = False
     animations: int = 3
     decompose: DecomposeConfig = field(default_factory=DecomposeConfig)
@@ -218,6 +221,7 @@ def load_settings(category: str, path: Path | None = None, **overrides: Any) -> 
         raise ArtiaugError(f"attempts {settings.attempts}, min_kept {settings.min_kept}", element="[augment]",
                            fix="use at least 1 attempt per sample and a min_kept in (0, 1]")
     check_number(settings.animations, "animations", at_least=0)
+    check_number(settings.damping_time, "damping_time", at_least=0.0)
     if settings.shots < 2 or settings.per_shape < 1:
         raise ArtiaugError(f"shots {settings.shots}, per_shape {settings.per_shape}", element="--shots/--per-shape",
                            fix="use at least 2 shots and 1 sample per shape")

@@ -94,6 +94,7 @@ def test_augment_writes_mjcf_animations_and_a_dataset_card_whose_code_runs(augme
     for folder in passed:
         model = mujoco.MjModel.from_xml_path(str(folder / "model.xml"))
         assert model.njnt == len(load_object(folder).movable_joints()) and model.ntex >= 1
+        assert (model.dof_damping > 0).all() and "<dynamics damping=" in (folder / "mobility.urdf").read_text()
     shots = report["summary"]["shots"]
     firsts = [next(p.name for p in passed if json.loads((p / "meta.json").read_text())["artiaug"]["reference"] == s)
               for s in shots]

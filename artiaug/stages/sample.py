@@ -267,7 +267,8 @@ def stage(asset: Asset, pieces: list[Hull], piece_link: list[str], folder: Path,
     """Export ``asset`` with its collision ``pieces`` to ``folder`` (replacing it) and validate it
     against the ``reference``'s starting-pose contacts."""
     start = time.perf_counter()
-    sim = make_sim_ready(asset, SimReadyConfig(), collisions=_pieces_by_link(asset, pieces, piece_link))
+    sim = make_sim_ready(asset, SimReadyConfig(damping_time=settings.damping_time),
+                         collisions=_pieces_by_link(asset, pieces, piece_link))
     write_asset(sim, folder, force=True, provenance=provenance, mjcf=settings.mjcf)
     exported = time.perf_counter()
     try:

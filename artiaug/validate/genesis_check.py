@@ -7,9 +7,9 @@ float32, so to 1e-5); then each joint in turn is set to its lower limit, its mid
 limit, the others at rest, and the scene is stepped, every link position staying finite.
 
 Genesis fuses the links of fixed joints into their parents, as MuJoCo does. It precomputes a signed
-distance field for every collision mesh, used only where two meshes are not convex; the pieces here
-are convex, so the fields are made coarse (``sdf_max_res`` 32 instead of 128: 64 times fewer cells),
-which keeps the build from taking seconds, and megabytes of cache, per piece.
+distance field for every collision mesh; the pieces here are convex, and the fields are made coarse
+(``sdf_max_res`` 32 instead of 128: 64 times fewer cells), so the build does not take seconds, and
+megabytes of cache, per piece.
 """
 
 from __future__ import annotations
