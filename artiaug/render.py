@@ -14,6 +14,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 from artiaug.asset import GREY, MIN_VISIBLE_AREA, Asset, SurfaceMesh
 from artiaug.errors import ArtiaugError
@@ -128,7 +129,7 @@ def framing_points(points: np.ndarray, azimuth: float, elevation: float) -> tupl
     forward = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
     up = np.array([-np.sin(el) * np.cos(az), -np.sin(el) * np.sin(az), np.cos(el)])
     right = np.cross(forward, up)
-    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]) - centre
+    corners = trimesh.bounds.corners(np.array([lo, hi])) - centre
     reach = np.tan(np.radians(FOVY) / 2) / 1.08
     # a corner c is seen at depth d + c.forward; it fits while |c.right|, |c.up| <= reach x depth
     lateral = np.maximum(np.abs(corners @ right), np.abs(corners @ up))
@@ -198,8 +199,7 @@ def animation(asset: Asset, size: int = 192, steps: int = 24, azimuth: float = S
     for name, link in asset.links.items():
         if link.visuals:
             points = np.concatenate([v.mesh.vertices for v in link.visuals])
-            lo, hi = points.min(axis=0), points.max(axis=0)
-            boxes[name] = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+            boxes[name] = trimesh.bounds.corners(np.array([points.min(axis=0), points.max(axis=0)]))
     motions = [_motions(asset, pose) for pose in poses]
     corners = np.concatenate([apply(m[name], box) for m in motions for name, box in boxes.items()])
     frame = framing_points(corners, azimuth, elevation)
