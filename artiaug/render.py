@@ -287,6 +287,24 @@ def appearance_difference(original: Asset, other: Asset, size: int = 256,
     return out
 
 
+def model_difference(asset: Asset, model_file: Path, size: int = 256,
+                     views: tuple[tuple[float, float], ...] = VIEWS) -> list[float]:
+    """Per view, the mean absolute difference (of 255) between the picture of ``asset`` at rest and that
+    of the model MuJoCo loads from ``model_file`` (an asset's ``model.xml``), set on the same
+    :func:`stage` and framed on ``asset``."""
+    import mujoco
+
+    out = []
+    for azimuth, elevation in views:
+        frame = framing(asset, azimuth=azimuth, elevation=elevation)
+        spec = mujoco.MjSpec.from_file(str(model_file))
+        stage(spec)
+        with camera(spec, size) as shoot:
+            seen = shoot(azimuth, elevation, frame)[0].astype(np.float64)
+        out.append(float(np.abs(seen - render(asset, size, azimuth, elevation, frame)).mean()))
+    return out
+
+
 def contact_sheet(reference: np.ndarray, samples: list[tuple[np.ndarray, bool]], columns: int = 4) -> np.ndarray:
     """(H, W, 3) uint8 sheet: the ``reference`` thumbnail (blue frame) then ``samples`` in a grid
     (green frame: passed validation, red: rejected). All thumbnails share one (s, s, 3) size."""

@@ -33,22 +33,6 @@ def _bytes(folder: Path) -> int:
     return sum(p.stat().st_size for p in folder.rglob("*") if p.is_file())
 
 
-def _difference(folder: Path) -> float:
-    """Worst view's mean absolute pixel difference between ``folder``'s MJCF model and its asset."""
-    import mujoco
-
-    asset = load_object(folder)
-    worst = 0.0
-    for azimuth, elevation in render.VIEWS:
-        frame = render.framing(asset, azimuth=azimuth, elevation=elevation)
-        spec = mujoco.MjSpec.from_file(str(folder / MJCF_NAME))
-        render.stage(spec)
-        with render.camera(spec, 256) as shoot:
-            seen = shoot(azimuth, elevation, frame)[0].astype(np.float64)
-        worst = max(worst, float(np.abs(seen - render.render(asset, 256, azimuth, elevation, frame)).mean()))
-    return worst
-
-
 def main() -> None:
     args = parser(__doc__).parse_args()
     folders, _ = find_objects(args.data, None)
@@ -63,7 +47,7 @@ def main() -> None:
             check = load_mjcf(both)
             per_object[folder.name] = {
                 "category": load_object(folder).category, "same_as_urdf": check.passed, "detail": check.detail,
-                "appearance": round(_difference(both), 3),
+                "appearance": round(max(render.model_difference(load_object(both), both / MJCF_NAME)), 3),
                 "extra_s": round((end - middle) - (middle - start), 2),
                 "extra_bytes": _bytes(both) - _bytes(plain)}
     rows = list(per_object.values())

@@ -76,15 +76,7 @@ def test_mjcf_compiles_to_what_the_urdf_compiles_to(shared_dataset: Path, tmp_pa
 @pytest.mark.parametrize("object_id", ["10449", "40147"])  # wood-textured cabinet: several materials per visual
 def test_mjcf_looks_as_the_asset_does(shared_dataset: Path, tmp_path: Path, object_id: str):
     folder = _export(shared_dataset / object_id, tmp_path / object_id)
-    asset = load_object(folder)
-    for azimuth, elevation in render.VIEWS:
-        frame = render.framing(asset, azimuth=azimuth, elevation=elevation)
-        spec = mujoco.MjSpec.from_file(str(folder / MJCF_NAME))
-        render.stage(spec)
-        with render.camera(spec, 128) as shoot:
-            seen = shoot(azimuth, elevation, frame)[0].astype(np.float64)
-        expected = render.render(asset, 128, azimuth, elevation, frame).astype(np.float64)
-        assert np.abs(seen - expected).mean() < 3.0, (azimuth, elevation)
+    assert max(render.model_difference(load_object(folder), folder / MJCF_NAME, size=128)) < 3.0
 
 
 def test_a_folder_moved_whole_still_loads_and_jpeg_textures_have_png_copies(shared_dataset: Path, tmp_path: Path):
