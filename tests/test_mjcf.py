@@ -139,3 +139,17 @@ def test_validation_fails_an_mjcf_that_is_not_the_object_its_urdf_is(shared_data
     (folder / MJCF_NAME).write_text("<mujoco><worldbody><body name='x'/></worldbody>")
     check = load_mjcf(folder)
     assert not check.passed and "does not compile" in check.detail
+
+
+def test_a_root_link_named_world_is_mujocos_world_and_a_clash_below_it_is_one_line(tmp_path: Path):
+    from tests.conftest import HINGE_URDF, write_hinge
+
+    rooted = write_hinge(tmp_path / "rooted", HINGE_URDF.replace('"base"', '"world"'))
+    args = ["--collision", "hull", "--format", "mjcf"]
+    result = runner.invoke(app, ["convert", str(rooted), str(tmp_path / "a"), *args])
+    assert result.exit_code == 0, result.output
+    assert load_mjcf(tmp_path / "a").passed, load_mjcf(tmp_path / "a").detail
+    below = write_hinge(tmp_path / "below", HINGE_URDF.replace('"body"', '"world"'))
+    result = runner.invoke(app, ["convert", str(below), str(tmp_path / "b"), *args])
+    assert result.exit_code == 2 and "model.xml" in result.output and "Traceback" not in result.output, result.output
+    assert not (tmp_path / "b").exists()

@@ -17,6 +17,7 @@ Every file is referenced relative to the folder, so the folder can be moved whol
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -63,7 +64,8 @@ def write_mjcf(sim: SimReadyAsset, folder: Path, visual_files: dict[str, list[st
     """Write ``folder/model.xml`` for ``sim``, whose visual and collision OBJs (``visual_files``,
     ``collision_files``: {link: paths relative to ``folder``}, in ``sim``'s order) and textures
     (``textures``: {source: path relative to ``folder``}) are already in ``folder``. MuJoCo compiles the
-    model before it is written; what it refuses is an :class:`ExportError` naming the folder."""
+    model before it is written; what it refuses is an :class:`ExportError` naming the object (whose
+    folder :func:`~artiaug.io.export.write_asset` then leaves unwritten)."""
     import mujoco  # deferred: the simulator loads only where MJCF is asked for
 
     asset = sim.asset
@@ -78,6 +80,7 @@ def write_mjcf(sim: SimReadyAsset, folder: Path, visual_files: dict[str, list[st
     material_names: dict[tuple[tuple[float, ...], Path | None], str] = {}
 
     def material(rgba: tuple[float, ...], texture: Path | None) -> str:
+        texture = texture if texture in pngs else None  # a map the exporter dropped (not an image)
         key = (rgba, texture)
         if key not in material_names:
             name = f"material_{len(material_names)}"
@@ -92,7 +95,32 @@ def write_mjcf(sim: SimReadyAsset, folder: Path, visual_files: dict[str, list[st
             material_names[key] = name
         return material_names[key]
 
-    bodies = {asset.root: spec.worldbody.add_body(name=asset.root)}
+    where = f"{MJCF_NAME} of {asset.object_id or asset.name}"
+    try:
+        _bodies(spec, sim, folder, visual_files, collision_files, material)
+    except ValueError as exc:  # MuJoCo refuses a name twice (a link named as a mesh, or "world" below the root)
+        raise ExportError(f"MuJoCo refuses the MJCF model ({str(exc).splitlines()[0]})", element=where,
+                          fix="rename that link in the source URDF, or convert without --format mjcf; "
+                              "nothing was written") from exc
+    try:
+        spec.compile()
+    except ValueError as exc:
+        raise ExportError(f"MuJoCo does not compile the MJCF model ({str(exc).splitlines()[0]})", element=where,
+                          fix="convert without --format mjcf, and report the object; nothing was written") from exc
+    path = folder / MJCF_NAME
+    path.write_text(spec.to_xml(), encoding="utf-8")
+    return path
+
+
+def _bodies(spec, sim: SimReadyAsset, folder: Path, visual_files: dict[str, list[str]],
+            collision_files: dict[str, list[str]], material: Callable[[tuple[float, ...], Path | None], str]) -> None:
+    """Add every link of ``sim`` to ``spec`` as a body with its joint, inertial, visual and collision geoms;
+    a root link named ``world`` is MuJoCo's world body, as MuJoCo reads such a URDF."""
+    import mujoco
+
+    asset = sim.asset
+    root = spec.worldbody if asset.root == "world" else spec.worldbody.add_body(name=asset.root)
+    bodies = {asset.root: root}
     frames = {j.child: j for j in asset.joints}
     for name in asset.walk():
         if name != asset.root:
@@ -109,12 +137,13 @@ def write_mjcf(sim: SimReadyAsset, folder: Path, visual_files: dict[str, list[st
                 if joint.limited:
                     made.range = [joint.lower, joint.upper]
         body = bodies[name]
-        props = sim.inertials[name]
-        body.explicitinertial = True
-        body.mass = props.mass
-        body.ipos = list(props.com)
-        body.fullinertia = [props.inertia[0, 0], props.inertia[1, 1], props.inertia[2, 2],
-                            props.inertia[0, 1], props.inertia[0, 2], props.inertia[1, 2]]
+        if body is not spec.worldbody:
+            props = sim.inertials[name]
+            body.explicitinertial = True
+            body.mass = props.mass
+            body.ipos = list(props.com)
+            body.fullinertia = [props.inertia[0, 0], props.inertia[1, 1], props.inertia[2, 2],
+                                props.inertia[0, 1], props.inertia[0, 2], props.inertia[1, 2]]
         for i, (mesh, file) in enumerate(zip(sim.visuals[name], visual_files[name], strict=True)):
             groups = [(int(m), np.flatnonzero(mesh.face_materials == m)) for m in np.unique(mesh.face_materials)]
             for g, (k, faces) in enumerate(groups):
@@ -133,7 +162,7 @@ def write_mjcf(sim: SimReadyAsset, folder: Path, visual_files: dict[str, list[st
                 made = spec.add_mesh(name=mesh_name, file=path)
                 made.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
                 found = mesh.materials[k] if k >= 0 else None
-                textured = found is not None and found.texture in pngs and len(part.uvs) and (part.face_uvs >= 0).all()
+                textured = found is not None and len(part.uvs) and (part.face_uvs >= 0).all()
                 body.add_geom(name=f"{name}-visual-{i}-{g}", type=mujoco.mjtGeom.mjGEOM_MESH,
                               meshname=mesh_name, group=VISUAL_GROUP, contype=0, conaffinity=0,
                               material=material(found.rgba if found else GREY, found.texture if textured else None))
@@ -142,11 +171,3 @@ def write_mjcf(sim: SimReadyAsset, folder: Path, visual_files: dict[str, list[st
             spec.add_mesh(name=mesh_name, file=file)
             body.add_geom(name=f"{name}-collision-{i}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh_name,
                           group=COLLISION_GROUP, contype=1, conaffinity=1, rgba=[0.5, 0.5, 0.5, 0.4])
-    try:
-        spec.compile()
-    except ValueError as exc:
-        raise ExportError(f"MuJoCo does not compile the MJCF model ({str(exc).splitlines()[0]})", path=folder,
-                          fix="report the object; its URDF was written") from exc
-    path = folder / MJCF_NAME
-    path.write_text(spec.to_xml(), encoding="utf-8")
-    return path

@@ -44,7 +44,9 @@ def mjcf_differences(urdf_model, mjcf_model) -> list[str]:
     if [m.joint(j).name for j in range(m.njnt)] != joints:
         return [f"joints {[m.joint(j).name for j in range(m.njnt)]} against the URDF's {joints}"]
     problems = []
-    for what, a, b in (("masses", m.body_mass, u.body_mass), ("inertias", m.body_inertia, u.body_inertia),
+    # the world body (0) never moves: what a URDF link named "world" gives it is of no account
+    for what, a, b in (("masses", m.body_mass[1:], u.body_mass[1:]),
+                       ("inertias", m.body_inertia[1:], u.body_inertia[1:]),
                        ("joint limits", m.jnt_range, u.jnt_range), ("joint axes", m.jnt_axis, u.jnt_axis),
                        ("damping", m.dof_damping, u.dof_damping)):
         if not np.allclose(a, b, rtol=RTOL, atol=ATOL if what != "inertias" else 1e-12):
