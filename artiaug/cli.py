@@ -508,12 +508,13 @@ def sample(
     through each other, and draw again for rejected ones up to the attempt cap (failures go to rejected/)."""
     # deferred: it loads torch (seconds), which --help and the light commands do without
     from artiaug.stages.sample import sample as run
+    from artiaug.stages.sync import read_sync
 
     work = _work(work, category)
     ingested = ingest_stage.read_ingest(work)
     resolved = _with_correction(load_settings(ingested.category, settings, per_shape=per_shape, seed=seed,
                                               mjcf=_mjcf(formats)), correct)
-    members = _members(work) if mode == "scaling" else read_json(work / SYNC_FILE)["members"]
+    members = _members(work) if mode == "scaling" else read_sync(work).members
     folders = ingested.folders
     out = out or Path("out") / ingested.category
     with _progress("sample", len(members) * resolved.per_shape) as step:

@@ -32,6 +32,7 @@ from artiaug.decompose.correspond import (
     refine_affine,
     transfer,
 )
+from artiaug.errors import ArtiaugError
 from artiaug.ingest import Group, parts
 from artiaug.io.dataset import load_object
 from artiaug.io.pieces import (
@@ -42,7 +43,15 @@ from artiaug.io.pieces import (
     write_correspondence,
     write_object_pieces,
 )
-from artiaug.io.workfolder import CORRESPONDENCE_DIR, DECOMPOSE_FILE, PIECES_DIR, current, digest, write_json
+from artiaug.io.workfolder import (
+    CORRESPONDENCE_DIR,
+    DECOMPOSE_FILE,
+    PIECES_DIR,
+    current,
+    digest,
+    read_json,
+    write_json,
+)
 from artiaug.simready import Hull
 from artiaug.stages import Progress, seeded_rng
 from artiaug.stages.ingest import read_ingest
@@ -175,6 +184,53 @@ class DecomposeSummary:
     def disagreements(self) -> Counter[tuple[str, str]]:
         """How often each (piece's part name, counterpart's part name) disagreement occurs."""
         return Counter((mine, theirs) for t in self.transfers for _, mine, theirs in t.disagree)
+
+
+@dataclass
+class LinkRecord:
+    """One link's decomposition as ``decompose.json`` records it: faces of its mesh, pieces, seconds,
+    and whether the pieces came from the cache."""
+
+    object_id: str
+    link: str
+    faces: int
+    pieces: int
+    seconds: float
+    cached: bool
+
+
+@dataclass
+class DecomposeRecord:
+    """``decompose.json``: the category, the settings (``config``, as :class:`DecomposeConfig` fields)
+    and their :func:`_fingerprint`, seconds spent on pieces and on transfers, the part-name agreement
+    of the transfers (None where none was compared), every link and every transfer."""
+
+    category: str
+    config: dict
+    fingerprint: str
+    seconds_pieces: float
+    seconds_transfer: float
+    label_agreement: float | None
+    links: list[LinkRecord]
+    transfers: list[TransferRecord]
+
+    @classmethod
+    def from_json(cls, data: dict) -> DecomposeRecord:
+        """The record as :func:`~artiaug.io.workfolder.read_json` gives it back; raises KeyError or
+        TypeError where it was written with other fields."""
+        return cls(**{**data, "links": [LinkRecord(**lp) for lp in data["links"]],
+                      "transfers": [TransferRecord(**{**t, "disagree": [tuple(d) for d in t["disagree"]]})
+                                    for t in data["transfers"]]})
+
+
+def read_decompose(work: Path) -> DecomposeRecord:
+    """The ``decompose.json`` of a work folder; a missing or outdated one names the command that writes it."""
+    path = Path(work) / DECOMPOSE_FILE
+    try:
+        return DecomposeRecord.from_json(read_json(path))
+    except (KeyError, TypeError) as exc:
+        raise ArtiaugError(f"decompose record has other fields ({exc})", path=path,
+                           fix="run 'artiaug decompose' again") from exc
 
 
 def _object_pieces(asset: Asset, found: list[LinkPieces], config: DecomposeConfig) -> ObjectPieces:
@@ -345,8 +401,7 @@ def _up_to_date(work: Path, fingerprint: str, found: list[LinkPieces]) -> list[T
     if previous is None:
         return None
     try:
-        transfers = [TransferRecord(**{**t, "disagree": [tuple(d) for d in t["disagree"]]})
-                     for t in previous["transfers"]]
+        transfers = DecomposeRecord.from_json(previous).transfers
     except (KeyError, TypeError):  # written by a version that recorded other fields
         return None
     files = [work / CORRESPONDENCE_DIR / t.reference / f"{t.other}.npz" for t in transfers]
@@ -384,11 +439,8 @@ def decompose(work: Path, config: DecomposeConfig | None = None, jobs: int | Non
             transfers.extend(_transfers(g, assets, items, config, work))
     summary = DecomposeSummary(ingested.category, config, found, transfers, seconds_pieces,
                                time.perf_counter() - start)
-    write_json(work / DECOMPOSE_FILE, {
-        "category": summary.category, "config": config, "fingerprint": fingerprint,
-        "seconds_pieces": seconds_pieces, "seconds_transfer": summary.seconds_transfer,
-        "label_agreement": summary.agreement(),
-        "links": [{"object_id": lp.object_id, "link": lp.link, "faces": lp.faces, "pieces": len(lp.pieces),
-                   "seconds": lp.seconds, "cached": lp.cached} for lp in found],
-        "transfers": transfers})
+    write_json(work / DECOMPOSE_FILE, DecomposeRecord(
+        summary.category, asdict(config), fingerprint, seconds_pieces, summary.seconds_transfer, summary.agreement(),
+        [LinkRecord(lp.object_id, lp.link, lp.faces, len(lp.pieces), lp.seconds, lp.cached) for lp in found],
+        transfers))
     return summary

@@ -32,7 +32,6 @@ from artiaug.io.workfolder import (
     REFERENCE_DIR,
     REJECTED_DIR,
     REPORT_FILE,
-    SYNC_FILE,
     current,
     digest,
     read_json,
@@ -43,7 +42,7 @@ from artiaug.settings import Mode, Settings
 from artiaug.simready import Hull, SimReadyConfig, make_sim_ready
 from artiaug.stages import Progress, seeded_rng
 from artiaug.stages.decompose import pieces_in_link_frames
-from artiaug.stages.sync import Reference, read_reference
+from artiaug.stages.sync import Reference, read_reference, read_sync
 from artiaug.synchronize import CodeModel, fit_code_model, synchronize
 from artiaug.validate import AssetReport, ValidateConfig, validate_asset
 from artiaug.validate.memory import piece_model
@@ -561,7 +560,7 @@ def sample(work: Path, references: dict[str, Path], out: Path, settings: Setting
     """
     out = Path(out)
     keep_apart(out, "--out", {"--work": work, **{f"reference {r}": f for r, f in references.items()}})
-    fingerprint = digest(settings.as_dict(), mode, sorted(references), read_json(work / SYNC_FILE).get("fingerprint")
+    fingerprint = digest(settings.as_dict(), mode, sorted(references), read_sync(work).fingerprint
                           if mode != "scaling" else None)
     previous = {}
     report = current(out / REPORT_FILE, fingerprint)

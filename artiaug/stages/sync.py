@@ -26,7 +26,6 @@ from artiaug.ingest import Group, parts
 from artiaug.io.dataset import load_object
 from artiaug.io.pieces import load_npz, read_correspondence, read_object_pieces, save_npz
 from artiaug.io.workfolder import (
-    DECOMPOSE_FILE,
     MODEL_FILE,
     SYNC_DIR,
     SYNC_FILE,
@@ -37,6 +36,7 @@ from artiaug.io.workfolder import (
     write_json,
 )
 from artiaug.stages import Progress, seeded_rng
+from artiaug.stages.decompose import read_decompose
 from artiaug.stages.ingest import read_ingest
 from artiaug.synchronize import CodeModel, SyncConfig, fit_code_model, synchronize
 
@@ -163,6 +163,36 @@ class SyncRecord:
     fit_seconds: float
 
 
+@dataclass
+class SyncSummary:
+    """``sync.json``: the fingerprint of what synchronization depended on (members, settings, seed, the
+    bases' and the decomposition's digests), the members, the ``[sync]`` settings (as
+    :class:`SyncConfig` fields), the seed, the bases file, and one record per reference."""
+
+    fingerprint: str
+    members: list[str]
+    config: dict
+    seed: int
+    weights: str
+    references: list[SyncRecord]
+
+    @classmethod
+    def from_json(cls, data: dict) -> SyncSummary:
+        """The record as :func:`~artiaug.io.workfolder.read_json` gives it back; raises KeyError or
+        TypeError where it was written with other fields."""
+        return cls(**{**data, "references": [SyncRecord(**r) for r in data["references"]]})
+
+
+def read_sync(work: Path) -> SyncSummary:
+    """The ``sync.json`` of a work folder; a missing or outdated one names the command that writes it."""
+    path = Path(work) / SYNC_FILE
+    try:
+        return SyncSummary.from_json(read_json(path))
+    except (KeyError, TypeError) as exc:
+        raise ArtiaugError(f"sync record has other fields ({exc})", path=path,
+                           fix="run 'artiaug sync' again") from exc
+
+
 def member_limits(assets: dict[str, Asset], group: Group, ref: str, members: list[str],
                   mirrors: dict[str, dict[str, np.ndarray]], poses: dict[str, dict[str, float]] | None = None
                   ) -> tuple[list[str], np.ndarray]:
@@ -211,12 +241,15 @@ def sync(work: Path, members: list[str], config: SyncConfig | None = None, *, we
     weights = Path(weights) if weights else work / MODEL_FILE
     if not weights.is_file():
         raise ArtiaugError("no fine-tuned bases", path=weights, fix="run 'artiaug train' first")
-    decomposed = read_json(work / DECOMPOSE_FILE)
-    fingerprint = digest(sorted(members), asdict(config), seed, file_digest(weights), decomposed.get("fingerprint"))
+    decomposed = read_decompose(work).fingerprint
+    fingerprint = digest(sorted(members), asdict(config), seed, file_digest(weights), decomposed)
     path = work / SYNC_FILE
     previous = current(path, fingerprint, [work / SYNC_DIR / f"{m}.npz" for m in members])
     if previous is not None:
-        return [SyncRecord(**r) for r in previous["references"]]
+        try:
+            return SyncSummary.from_json(previous).references
+        except (KeyError, TypeError):  # written by a version that recorded other fields: synchronize again
+            pass
     dev = select_device(device)
     network, _ = load_checkpoint(weights, dev)
     items = {m: read_object_pieces(work, m) for m in members}
@@ -263,6 +296,5 @@ def sync(work: Path, members: list[str], config: SyncConfig | None = None, *, we
         records.append(SyncRecord(ref, len(prepared), result.codes.shape[1], len(result.energy), result.converged,
                                   result.energy[-1] if result.energy else 0.0, float(result.residual.mean()),
                                   float(result.residual.max()), fit_seconds))
-    write_json(path, {"fingerprint": fingerprint, "members": members, "config": config, "seed": seed,
-                      "weights": str(weights), "references": records})
+    write_json(path, SyncSummary(fingerprint, members, asdict(config), seed, str(weights), records))
     return records

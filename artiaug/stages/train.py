@@ -32,12 +32,12 @@ from artiaug.deform.network import (
 )
 from artiaug.deform.train import TrainConfig, mean_fit, prepare_pairs, train
 from artiaug.io.pieces import read_correspondence, read_object_pieces
-from artiaug.io.workfolder import DECOMPOSE_FILE, MODEL_FILE, TRAIN_FILE, current, digest, read_json, write_json
+from artiaug.io.workfolder import MODEL_FILE, TRAIN_FILE, current, digest, write_json
 from artiaug.physics import ShotPhysics
 from artiaug.settings import Settings, TrainSettings, load_settings
 from artiaug.simready import Hull
 from artiaug.stages import Stages, quiet, seeded_rng
-from artiaug.stages.decompose import decompose
+from artiaug.stages.decompose import decompose, read_decompose
 from artiaug.stages.ingest import IngestSummary, ingest, read_ingest
 from artiaug.stages.sample import piece_thickness, reference_layout, trimmed_layout
 
@@ -75,12 +75,11 @@ def category_pairs(work: Path, members: list[str] | None = None) -> list[Categor
     ``members`` restricts both ends of each pair to those objects (a training split).
     """
     work = Path(work)
-    decomposed = read_json(work / DECOMPOSE_FILE)
     chosen = set(members) if members is not None else None
     items: dict[str, object] = {}
     pairs: list[CategoryPair] = []
-    for t in decomposed["transfers"]:
-        ref, other = t["reference"], t["other"]
+    for t in read_decompose(work).transfers:
+        ref, other = t.reference, t.other
         if chosen is not None and not (ref in chosen and other in chosen):
             continue
         for key in (ref, other):
@@ -241,7 +240,7 @@ def train_shots(work: Path, shots: list[str], settings: Settings, device: str = 
     ``train.json`` is :func:`~artiaug.io.workfolder.current` for the shots, the decomposition, the
     ``[train]`` settings and the seed); the record, or ``None``."""
 
-    decomposed = read_json(work / DECOMPOSE_FILE).get("fingerprint")
+    decomposed = read_decompose(work).fingerprint
     fingerprint = digest(shots, decomposed, asdict(settings.train), settings.seed)
     if current(work / TRAIN_FILE, fingerprint, [work / MODEL_FILE]) is not None:
         return None
