@@ -131,9 +131,10 @@ def dataset_card(facts: CardFacts) -> str:
         + (", `model.xml` (the same object as MJCF)" if facts.mjcf else "")
         + ", `textured_objs/` (visual meshes with their materials, and the convex collision pieces), `images/` "
         "(textures), `meta.json` (source, provenance, any joint range trimmed) and `semantics.txt`. Every one "
-        "loads in MuJoCo and PyBullet and moves through its whole joint range without its parts passing through "
-        "each other; attempts that still failed after correction are kept under `rejected/`, each with its "
-        "`validate.json`. `report.json` has every attempt.",
+        "passed `artiaug validate` against the shot it was made from: it loads in MuJoCo (and in the other "
+        "simulators `settings.json` names under `validate`) and moves through its whole joint range without its "
+        "parts passing through each other. Attempts that still failed after correction are kept under "
+        "`rejected/`, each with its `validate.json`; `report.json` has every attempt and its checks.",
         "",
         "## Counts",
         "",
