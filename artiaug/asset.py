@@ -13,6 +13,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 from artiaug.errors import UrdfError
 from artiaug.transforms import apply, axis_angle, invert, translation
@@ -99,11 +100,15 @@ class SurfaceMesh:
         return replace(self, vertices=apply(transform, self.vertices),
                        normals=self.normals @ transform[:3, :3].T)
 
-    @property
-    def area(self) -> float:
-        """Total area of the faces, m^2."""
-        tri = self.vertices[self.faces]
-        return float(np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum() / 2)
+    def area(self, faces: np.ndarray | None = None) -> float:
+        """Total area (m^2) of the faces indexed by ``faces`` (K,), of every face by default."""
+        chosen = self.faces if faces is None else self.faces[faces]
+        return float(trimesh.triangles.area(self.vertices[chosen]).sum())
+
+    def by_material(self) -> list[tuple[int, np.ndarray]]:
+        """(material index, -1 for none; (K,) indices of its faces) of each material the faces use, in
+        index order."""
+        return [(int(m), np.flatnonzero(self.face_materials == m)) for m in np.unique(self.face_materials)]
 
     def select(self, faces: np.ndarray) -> SurfaceMesh:
         """The mesh of the faces indexed by ``faces`` (K,) only, with only the vertices, normals and

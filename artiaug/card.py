@@ -25,8 +25,8 @@ DEMO_TERMS = (
 
 @dataclass
 class ReferenceCounts:
-    """What ``augment`` made of one reference: its attempts, how many passed and how, and the
-    rejections by failed check."""
+    """What ``augment`` made of one reference (``reference``; or of several, under a name of their own):
+    its attempts, how many passed and how, and the rejections by failed check."""
 
     reference: str
     attempted: int = 0

@@ -471,19 +471,16 @@ def sync(
 def _sample_table(title: str, records: list) -> None:
     """Per reference: attempts, first-try passes, passes after correction (and trimming), rejections by check."""
     # deferred: it loads torch (seconds), which --help and the light commands do without
-    from artiaug.stages.sample import rejection_reasons
+    from artiaug.stages.sample import reference_counts
 
     table = Table(title=title)
     for col in ("reference", "attempts", "first try", "corrected", "trimmed", "accepted", "rejected by",
                 "correct s (median)", "APD x10^2 (mean)"):
         table.add_column(col)
-    for ref in dict.fromkeys(r.reference for r in records):
-        mine = [r for r in records if r.reference == ref]
-        fixed = [r for r in mine if r.passed and not r.first_try]
-        reasons = rejection_reasons(mine)
-        table.add_row(ref, str(len(mine)), str(sum(r.first_try for r in mine)),
-                      str(sum(not r.trimmed for r in fixed)), str(sum(bool(r.trimmed) for r in fixed)),
-                      str(sum(r.passed for r in mine)), ", ".join(f"{k} {v}" for k, v in reasons.items()) or "-",
+    for c in reference_counts(records):
+        mine = [r for r in records if r.reference == c.reference]
+        table.add_row(c.reference, str(c.attempted), str(c.first_try), str(c.corrected), str(c.trimmed),
+                      str(c.passed), ", ".join(f"{k} {v}" for k, v in c.reasons.items()) or "-",
                       f"{np.median([r.seconds_correct for r in mine]):.2f}",
                       f"{100 * np.nanmean([r.apd for r in mine]):.3f}")
     console.print(table)

@@ -16,18 +16,13 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from artiaug.asset import GREY, MIN_VISIBLE_AREA, Asset, SurfaceMesh
+from artiaug.asset import GREY, MIN_VISIBLE_AREA, Asset
 from artiaug.errors import ArtiaugError
 from artiaug.transforms import apply, invert
 
 
 class RenderError(ArtiaugError):
     """No offscreen OpenGL context, or a scene MuJoCo will not compile."""
-
-
-def _submeshes(mesh: SurfaceMesh) -> list[tuple[int, np.ndarray]]:
-    """(material index, face indices) of each material used by ``mesh``."""
-    return [(int(m), np.flatnonzero(mesh.face_materials == m)) for m in np.unique(mesh.face_materials)]
 
 
 FOVY = 45.0
@@ -74,8 +69,8 @@ def scene(asset: Asset):
         body = spec.worldbody.add_body(mocap=True)  # body i + 1 shows link i of asset.links
         for visual in link.visuals:
             mesh = visual.mesh
-            for material_index, faces in _submeshes(mesh):
-                if mesh.select(faces).area < MIN_VISIBLE_AREA:
+            for material_index, faces in mesh.by_material():
+                if mesh.area(faces) < MIN_VISIBLE_AREA:
                     continue  # nothing to see, and MuJoCo refuses it
                 material = mesh.materials[material_index] if material_index >= 0 else None
                 used, inverse = np.unique(mesh.faces[faces], return_inverse=True)
@@ -184,12 +179,6 @@ def sweep_poses(asset: Asset, steps: int) -> list[dict[str, float]]:
     return poses or [rest]
 
 
-def _motions(asset: Asset, pose: dict[str, float]) -> dict[str, np.ndarray]:
-    """Link -> (4, 4) object-frame motion from rest (all joints at 0, as the meshes are stored) to ``pose``."""
-    rest, posed = asset.link_transforms(), asset.link_transforms(pose)
-    return {name: posed[name] @ invert(rest[name]) for name in asset.links}
-
-
 def animation(asset: Asset, size: int = 192, steps: int = 24, azimuth: float = SHEET_VIEW[0],
               elevation: float = SHEET_VIEW[1]) -> list[np.ndarray]:
     """(size, size, 3) uint8 frames of ``asset`` moving each movable joint through its range
@@ -200,7 +189,10 @@ def animation(asset: Asset, size: int = 192, steps: int = 24, azimuth: float = S
         if link.visuals:
             points = np.concatenate([v.mesh.vertices for v in link.visuals])
             boxes[name] = trimesh.bounds.corners(np.array([points.min(axis=0), points.max(axis=0)]))
-    motions = [_motions(asset, pose) for pose in poses]
+    # each link's motion from rest (all joints at 0, as the meshes are stored) to each pose, object frame
+    from_rest = {name: invert(frame) for name, frame in asset.link_transforms().items()}
+    motions = [{name: frame @ from_rest[name] for name, frame in asset.link_transforms(pose).items()}
+               for pose in poses]
     corners = np.concatenate([apply(m[name], box) for m in motions for name, box in boxes.items()])
     frame = framing_points(corners, azimuth, elevation)
     order = list(asset.links)

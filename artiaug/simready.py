@@ -168,8 +168,7 @@ def back_sheet_offset(mesh: SurfaceMesh, diagonal: float, config: SimReadyConfig
     """Metres behind its faces that :func:`make_sim_ready` puts the back sheet of ``mesh`` (of an object
     of ``diagonal`` metres): ``config.flat_visual_offset`` of the diagonal, or more where the mesh is
     so small that the sheet (its area x the offset) would not reach MuJoCo's volume."""
-    area = float(trimesh.triangles.area(mesh.vertices[mesh.faces]).sum())
-    return max(config.flat_visual_offset * diagonal, 10 * MIN_VOLUME / max(area, 1e-30))
+    return max(config.flat_visual_offset * diagonal, 10 * MIN_VOLUME / max(mesh.area(), 1e-30))
 
 
 def with_back_sheet(mesh: SurfaceMesh, offset: float) -> SurfaceMesh:

@@ -145,11 +145,11 @@ def _bodies(spec, sim: SimReadyAsset, folder: Path, visual_files: dict[str, list
             body.fullinertia = [props.inertia[0, 0], props.inertia[1, 1], props.inertia[2, 2],
                                 props.inertia[0, 1], props.inertia[0, 2], props.inertia[1, 2]]
         for i, (mesh, file) in enumerate(zip(sim.visuals[name], visual_files[name], strict=True)):
-            groups = [(int(m), np.flatnonzero(mesh.face_materials == m)) for m in np.unique(mesh.face_materials)]
+            groups = mesh.by_material()
             for g, (k, faces) in enumerate(groups):
-                part = mesh.select(faces)
-                if part.area < MIN_VISIBLE_AREA:
+                if mesh.area(faces) < MIN_VISIBLE_AREA:
                     continue
+                part = mesh.select(faces)
                 path = file
                 if len(groups) > 1:
                     path = Path(file).with_name(f"{Path(file).stem}-m{g}.obj").as_posix()

@@ -14,11 +14,13 @@ import os
 import tempfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
 from artiaug.errors import ArtiaugError
+
+T = TypeVar("T")
 
 INGEST_FILE = "ingest.json"
 """The ingested objects, their kinematic groups and part matches (``ingest``)."""
@@ -132,6 +134,18 @@ def read_json(path: Path) -> Any:
     except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
         raise ArtiaugError(f"artefact is not valid JSON ({exc})", path=path,
                            fix=f"delete it and rerun {stage}") from exc
+
+
+def read_record(path: Path, parse: Callable[[Any], T]) -> T:
+    """A JSON artefact read into its typed record by ``parse`` (a ``from_json``); a missing, broken, or
+    outdated one (written with other fields: ``parse`` raises KeyError or TypeError) names the stage to rerun."""
+    path = Path(path)
+    data = read_json(path)
+    try:
+        return parse(data)
+    except (KeyError, TypeError) as exc:
+        raise ArtiaugError(f"record has other fields ({exc})", path=path,
+                           fix=f"run 'artiaug {WRITERS.get(path.name, 'the stage that writes it')}' again") from exc
 
 
 def current(record: Path, fingerprint: str, artefacts: Iterable[Path] = ()) -> dict | None:

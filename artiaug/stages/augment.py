@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 
-from artiaug.card import CardFacts, ReferenceCounts, dataset_card
+from artiaug.card import CardFacts, dataset_card
 from artiaug.errors import ArtiaugError
 from artiaug.io.dataset import load_object
 from artiaug.io.paths import keep_apart
@@ -29,7 +29,7 @@ from artiaug.render import RenderError, animation, contact_sheet, framing, rende
 from artiaug.settings import Settings
 from artiaug.stages import Stages, quiet
 from artiaug.stages.ingest import default_work, demo_data, ingest, split
-from artiaug.stages.sample import SampleRecord, rejection_reasons, sample
+from artiaug.stages.sample import SampleRecord, counts, reference_counts, sample
 from artiaug.stages.sync import sync
 from artiaug.stages.train import EpochProgress, fit_shots
 
@@ -105,16 +105,10 @@ def write_animations(out: Path, references: dict[str, Path], records: list[Sampl
 def card_facts(summary: AugmentSummary, records: list[SampleRecord], settings: Settings, demo: bool) -> CardFacts:
     """What the dataset card of ``summary``'s output folder states; paths relative to that folder."""
     out = Path(summary.out)
-    counts = []
-    for ref_id in summary.shots:
-        mine = [r for r in records if r.reference == ref_id]
-        fixed = [r for r in mine if r.passed and not r.first_try]
-        counts.append(ReferenceCounts(ref_id, len(mine), sum(r.passed for r in mine), sum(r.first_try for r in mine),
-                                      sum(not r.trimmed for r in fixed), sum(bool(r.trimmed) for r in fixed),
-                                      rejection_reasons(mine)))
     example = next((Path(r.path).name for r in records if r.passed), None)
     return CardFacts(summary.category, settings.seed, settings.per_shape, settings.source, summary.shots, demo,
-                     counts, example, settings.mjcf, [Path(p).relative_to(out).as_posix() for p in summary.sheets],
+                     reference_counts(records, summary.shots), example, settings.mjcf,
+                     [Path(p).relative_to(out).as_posix() for p in summary.sheets],
                      [Path(p).relative_to(out).as_posix() for p in summary.animations])
 
 
@@ -176,12 +170,11 @@ def augment(data: Path | None, category: str, out: Path, settings: Settings, *, 
     animated = write_animations(out, {r: f for r, f in references.items() if r not in report["skipped"]}, records,
                                 settings.animations) if settings.animations else []
     times["animations"] = time.perf_counter() - t
-    fixed = [r for r in records if r.passed and not r.first_try]
-    summary = AugmentSummary(category, str(data), str(out), shots, held_out, attempted=len(records),
-                             passed=sum(r.passed for r in records), rejected=sum(not r.passed for r in records),
-                             first_try=sum(r.first_try for r in records),
-                             corrected=sum(not r.trimmed for r in fixed), trimmed=sum(bool(r.trimmed) for r in fixed),
-                             reasons=rejection_reasons(records), stage_seconds=times, sheets=[str(p) for p in sheets],
+    total = counts("all", records)
+    summary = AugmentSummary(category, str(data), str(out), shots, held_out, attempted=total.attempted,
+                             passed=total.passed, rejected=total.attempted - total.passed, first_try=total.first_try,
+                             corrected=total.corrected, trimmed=total.trimmed, reasons=total.reasons,
+                             stage_seconds=times, sheets=[str(p) for p in sheets],
                              animations=[str(p) for p in animated], skipped=report["skipped"])
     card = dataset_card(card_facts(summary, records, settings, demo))
     atomic_file(out / CARD_FILE, lambda staged: staged.write_text(card, encoding="utf-8"))

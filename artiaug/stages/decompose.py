@@ -32,7 +32,6 @@ from artiaug.decompose.correspond import (
     refine_affine,
     transfer,
 )
-from artiaug.errors import ArtiaugError
 from artiaug.ingest import Group, parts
 from artiaug.io.dataset import load_object
 from artiaug.io.pieces import (
@@ -49,7 +48,7 @@ from artiaug.io.workfolder import (
     PIECES_DIR,
     current,
     digest,
-    read_json,
+    read_record,
     write_json,
 )
 from artiaug.simready import Hull
@@ -225,12 +224,7 @@ class DecomposeRecord:
 
 def read_decompose(work: Path) -> DecomposeRecord:
     """The ``decompose.json`` of a work folder; a missing or outdated one names the command that writes it."""
-    path = Path(work) / DECOMPOSE_FILE
-    try:
-        return DecomposeRecord.from_json(read_json(path))
-    except (KeyError, TypeError) as exc:
-        raise ArtiaugError(f"decompose record has other fields ({exc})", path=path,
-                           fix="run 'artiaug decompose' again") from exc
+    return read_record(Path(work) / DECOMPOSE_FILE, DecomposeRecord.from_json)
 
 
 def _object_pieces(asset: Asset, found: list[LinkPieces], config: DecomposeConfig) -> ObjectPieces:

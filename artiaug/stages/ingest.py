@@ -15,7 +15,7 @@ from artiaug.ingest import Group, build_groups
 from artiaug.io.dataset import Skip, find_objects, load_object
 from artiaug.io.export import write_asset
 from artiaug.io.paths import keep_apart
-from artiaug.io.workfolder import INGEST_FILE, read_json, write_json
+from artiaug.io.workfolder import INGEST_FILE, read_record, write_json
 from artiaug.simready import SimReadyConfig, make_sim_ready
 from artiaug.stages import Progress, seeded_rng
 
@@ -124,11 +124,7 @@ def read_ingest(work: Path) -> IngestSummary:
     if not path.is_file():
         raise ArtiaugError("no ingested objects here", path=path,
                            fix="run 'artiaug ingest DATA --category C --work W' first")
-    try:
-        return IngestSummary.from_json(read_json(path))
-    except (KeyError, TypeError) as exc:  # written by a version that recorded other fields
-        raise ArtiaugError(f"ingest record has other fields ({exc})", path=path,
-                           fix="run 'artiaug ingest' again") from exc
+    return read_record(path, IngestSummary.from_json)
 
 
 def demo_data(out: Path, category: str, count: int = 6, seed: int = 0, *, force: bool = False,

@@ -19,6 +19,7 @@ from typing import get_args
 import numpy as np
 
 from artiaug.asset import Asset
+from artiaug.card import ReferenceCounts
 from artiaug.compose import Layout, PieceField, compose, layout, piece_field, scaling_displacements
 from artiaug.correct import Corrector
 from artiaug.deform.fit import FlipCheck, triangle_quality
@@ -607,6 +608,21 @@ def sample(work: Path, references: dict[str, Path], out: Path, settings: Setting
         raise ArtiaugError(f"no reference could be sampled ({len(skipped)} skipped: {next(iter(skipped.values()))})",
                            path=out / REPORT_FILE, element="skipped", fix="see each reference's reason in the report")
     return records
+
+
+def counts(name: str, records: list[SampleRecord]) -> ReferenceCounts:
+    """What ``records`` come to, under ``name``: attempts, passes (as drawn, after correction, after
+    trimming) and rejections by check."""
+    fixed = [r for r in records if r.passed and not r.first_try]
+    return ReferenceCounts(name, len(records), sum(r.passed for r in records), sum(r.first_try for r in records),
+                           sum(not r.trimmed for r in fixed), sum(bool(r.trimmed) for r in fixed),
+                           rejection_reasons(records))
+
+
+def reference_counts(records: list[SampleRecord], references: list[str] | None = None) -> list[ReferenceCounts]:
+    """:func:`counts` per reference: ``references``, or those of ``records`` in the order they first appear."""
+    chosen = references if references is not None else list(dict.fromkeys(r.reference for r in records))
+    return [counts(ref, [r for r in records if r.reference == ref]) for ref in chosen]
 
 
 def rejection_reasons(records: list[SampleRecord]) -> dict[str, int]:

@@ -32,7 +32,7 @@ from artiaug.io.workfolder import (
     current,
     digest,
     file_digest,
-    read_json,
+    read_record,
     write_json,
 )
 from artiaug.stages import Progress, seeded_rng
@@ -185,12 +185,7 @@ class SyncSummary:
 
 def read_sync(work: Path) -> SyncSummary:
     """The ``sync.json`` of a work folder; a missing or outdated one names the command that writes it."""
-    path = Path(work) / SYNC_FILE
-    try:
-        return SyncSummary.from_json(read_json(path))
-    except (KeyError, TypeError) as exc:
-        raise ArtiaugError(f"sync record has other fields ({exc})", path=path,
-                           fix="run 'artiaug sync' again") from exc
+    return read_record(Path(work) / SYNC_FILE, SyncSummary.from_json)
 
 
 def member_limits(assets: dict[str, Asset], group: Group, ref: str, members: list[str],
