@@ -81,6 +81,7 @@ bench: venv
 	done
 	$(BIN)/python benchmarks/bench_appearance.py --data $(SHARED) --out benchmarks/results/appearance.json
 	$(BIN)/python benchmarks/bench_categories.py --data $(SHARED) --out benchmarks/results/categories.json
+	$(BIN)/python benchmarks/bench_dataset.py --data $(SHARED) --out benchmarks/results/dataset.json
 	$(BIN)/python benchmarks/correction_history.py --work work/bench-categories/Microwave/work \
 	  --object $(SHARED)/7304 --settings work/bench-categories/Microwave/defaults.toml --draws 12 \
 	  --out benchmarks/results/correction-history-7304.json

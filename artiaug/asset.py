@@ -294,10 +294,16 @@ class Asset:
         chunks = [v.mesh.vertices for link in self.links.values() for v in link.visuals]
         return np.concatenate(chunks) if chunks else np.zeros((0, 3))
 
+    def bbox(self) -> np.ndarray:
+        """(2, 3) the lowest and highest corner of the axis-aligned bounding box at rest, metres (zeros
+        for an object with no visuals)."""
+        v = self.all_vertices()
+        return np.stack([v.min(0), v.max(0)]) if len(v) else np.zeros((2, 3))
+
     def bbox_diagonal(self) -> float:
         """Length of the axis-aligned bounding-box diagonal at rest, metres."""
-        v = self.all_vertices()
-        return float(np.linalg.norm(v.max(0) - v.min(0))) if len(v) else 0.0
+        lo, hi = self.bbox()
+        return float(np.linalg.norm(hi - lo))
 
 
 def check_tree(links: dict[str, Link], joints: list[Joint], source: Path | None = None) -> str:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import signal
 import threading
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from functools import wraps
@@ -31,6 +32,7 @@ from artiaug.io.workfolder import (
     ANIMATION_DIR,
     CARD_FILE,
     DECOMPOSE_FILE,
+    INDEX_FILE,
     INGEST_FILE,
     MODEL_FILE,
     REPORT_FILE,
@@ -61,6 +63,15 @@ DeviceOption = Annotated[str, typer.Option("--device", help="auto (a GPU when pr
 FormatOption = Annotated[str | None, typer.Option("--format", help="urdf, mjcf or urdf,mjcf: mjcf writes model.xml "
                                                                    "beside each mobility.urdf (always written).")]
 FORMATS = ("urdf", "mjcf")
+AnimationsOption = Annotated[bool, typer.Option(help="Sweep animations (GIF) of each reference and its first "
+                                                     "samples (how many: settings, 3).")]
+JobsOption = Annotated[int, typer.Option("--jobs", min=1, help="Worker processes for the per-sample work "
+                                                              "(1: this process).")]
+RayOption = Annotated[bool, typer.Option(
+    "--ray", help="Run the per-sample work as Ray tasks: on a local Ray runtime (of --jobs CPUs where more than 1, "
+                  "else of every core), or on the cluster at --ray-address. Needs pip install 'artiaug\\[ray]'.")]
+RayAddressOption = Annotated[str | None, typer.Option(
+    "--ray-address", help="With --ray: the Ray cluster to join ('auto': the one this machine belongs to).")]
 
 
 def _mjcf(formats: str | None) -> bool | None:
@@ -582,8 +593,10 @@ def augment(
     correct: Annotated[bool | None, typer.Option(help="Correct samples whose parts pass through each other "
                                                       "(default: settings, on).")] = None,
     formats: FormatOption = None,
-    animations: Annotated[bool, typer.Option(help="Sweep animations (GIF) of each reference and its first samples "
-                                                  "(how many: settings, 3).")] = True,
+    animations: AnimationsOption = True,
+    jobs: JobsOption = 1,
+    ray: RayOption = False,
+    ray_address: RayAddressOption = None,
 ) -> None:
     """All stages: ingest, decompose, train, sync, sample (validated and corrected), contact sheets, sweep
     animations, the dataset card (README.md) and the report."""
@@ -602,8 +615,9 @@ def augment(
                 bar.append(start("train", resolved.train.epochs))
             bar[0](f"chamfer {loss:.3g}")
 
-        summary = run(data, category, out, resolved, work=work, device=device, force=force, stages=start,
-                      epochs=epochs)
+        with _engine(jobs, ray, ray_address) as workers:
+            summary = run(data, category, out, resolved, work=work, device=device, force=force, stages=start,
+                          epochs=epochs, engine=workers)
     table = Table(title=f"{category}: stages")
     for col in ("stage", "seconds"):
         table.add_column(col)
@@ -617,6 +631,94 @@ def augment(
     _skipped(summary.skipped)
     console.print(f"shots {', '.join(summary.shots)}; samples in {out}, contact sheets in {out / SHEET_DIR}, "
                   f"animations in {out / ANIMATION_DIR}; wrote {out / CARD_FILE} and {out / REPORT_FILE}")
+
+
+@contextmanager
+def _engine(jobs: int, ray: bool, address: str | None) -> Iterator[Any]:
+    """The engine of ``--jobs``/``--ray``/``--ray-address`` (:func:`artiaug.stages.engine.engine`), closed on the
+    way out: stopped at once on an interrupt or an error, so no queued attempt runs on."""
+    from artiaug.stages.engine import engine
+
+    workers = engine(jobs, ray, address)
+    try:
+        yield workers
+    except BaseException:
+        workers.close(abort=True)
+        raise
+    workers.close()
+
+
+@app.command()
+@_command
+def dataset(
+    categories: Annotated[str, typer.Option(help="Comma-separated categories (meta.json model_cat); each one's "
+                                                 "pipelines/<Category>.toml applies.")],
+    data: Annotated[Path | None, typer.Argument(help="PartNet-Mobility dataset/ folder (default: demo objects).")]
+    = None,
+    out: Annotated[Path, typer.Option(help="Output folder: one folder per category, index.jsonl, report.json.")]
+    = Path("out/dataset"),
+    work: Annotated[Path | None, typer.Option("--work", help="Work folders' parent (default: work).")] = None,
+    shots: Annotated[int | None, typer.Option(min=2, help="Training objects per category (default: settings, 5).")]
+    = None,
+    per_shape: Annotated[int | None, typer.Option(min=1, help="Samples per training object (default: settings, 40).")]
+    = None,
+    seed: Annotated[int | None, typer.Option(help="Random seed (default: 0).")] = None,
+    settings: Annotated[Path | None, typer.Option(
+        "--settings", help="Folder of <Category>.toml settings files; a category without one there reads "
+                           "pipelines/<Category>.toml, else the defaults.")] = None,
+    device: DeviceOption = "auto",
+    force: Annotated[bool, typer.Option(help="Replace category folders made with other settings.")] = False,
+    formats: FormatOption = None,
+    animations: AnimationsOption = True,
+    jobs: JobsOption = 1,
+    ray: RayOption = False,
+    ray_address: RayAddressOption = None,
+) -> None:
+    """Many categories at once, as augment makes each, the per-sample work spread over --jobs worker processes
+    or Ray; one index of every accepted asset (index.jsonl). Rerun the same command to resume."""
+    # deferred: it loads torch (seconds), which --help and the light commands do without
+    from artiaug.stages.dataset import dataset as run
+
+    names = [c.strip() for c in categories.split(",") if c.strip()]
+    if settings is not None and not settings.is_dir():
+        raise ArtiaugError("not a folder", path=settings, element="--settings",
+                           fix="give the folder that holds <Category>.toml files")
+    files = {c: settings / f"{c}.toml" if settings is not None and (settings / f"{c}.toml").is_file() else None
+             for c in names}
+    resolved = {c: load_settings(c, files[c], shots=shots, per_shape=per_shape, seed=seed, mjcf=_mjcf(formats),
+                                 animations=None if animations else 0) for c in names}
+    with _engine(jobs, ray, ray_address) as workers, Progress(
+            TextColumn("{task.description:<16}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[state]}"),
+            TimeElapsedColumn(), TextColumn("eta {task.fields[eta]}"), console=console) as bar:
+        tasks = {c: bar.add_task(c, total=resolved[c].shots * resolved[c].per_shape, state="preparing", eta="-")
+                 for c in names}
+        began: dict[str, float] = {}
+
+        def show(report: Any) -> None:
+            now = time.perf_counter()
+            rate = report.accepted / max(now - began.setdefault(report.category, now), 1e-9) * 60
+            left = report.wanted - report.accepted
+            eta = "-" if report.finished or not report.accepted else f"{left / rate:.1f} min"
+            state = (f"[red]{escape(report.error.splitlines()[0][:60])}" if report.error else
+                     f"tried {report.attempted}, rejected {report.rejected}, {rate:.1f}/min"
+                     + (" done" if report.finished else ""))
+            bar.update(tasks[report.category], completed=report.accepted, total=report.wanted, state=state, eta=eta)
+
+        summary = run(data, names, out, resolved, workers, work=work, device=device, force=force, progress=show)
+    table = Table(title=f"dataset: {summary.assets} assets in {summary.seconds / 60:.1f} min "
+                        f"({summary.width} at once)")
+    for col in ("category", "attempts", "accepted", "rejected by", "prepare s", "sample s", "note"):
+        table.add_column(col)
+    for report in summary.categories:
+        seconds = report.stage_seconds
+        prepare = sum(v for k, v in seconds.items() if k not in ("sample", "contact sheets", "animations"))
+        table.add_row(report.category, str(report.attempted), str(report.accepted),
+                      ", ".join(f"{k} {v}" for k, v in report.reasons.items()) or "-",
+                      f"{prepare:.0f}" if seconds else "-", f"{seconds.get('sample', 0.0):.0f}" if seconds else "-",
+                      escape(report.error.splitlines()[0]) if report.error else
+                      (f"skipped {', '.join(report.skipped)}" if report.skipped else ""))
+    console.print(table)
+    console.print(f"wrote {out / INDEX_FILE} and {out / REPORT_FILE}")
 
 
 @app.command()

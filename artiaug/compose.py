@@ -44,7 +44,7 @@ class PartPoints:
     Attributes:
         part: the part (links, top link, joint).
         points: (N, 3) float64, metres: visual vertices, then piece vertices, then link origins,
-            then the ends of the axes of the children's hinges.
+            then the ends of the axes of the children's hinges, then the anchors of sliding parts.
         visual_rows: (link, visual index) -> slice of ``points``.
         piece_rows: piece index -> slice of ``points``.
         origin_rows: link name -> row of its frame origin (the part's links and its children's tops).
@@ -54,6 +54,9 @@ class PartPoints:
             through them (see :func:`layout`).
         planar: (link, visual index) -> (N, 3) ``[u, v, 1]``, the in-plane coordinates of the rest
             vertices of each visual that is planar at rest (see :func:`planar_design`).
+        anchor_rows: top link name -> row of the anchor of a prismatic part (the centre of its
+            visuals' bounding box at rest), in that part and in its parent part: the point where
+            :func:`attach` makes the child follow its parent (see :func:`layout`).
     """
 
     part: Part
@@ -63,6 +66,7 @@ class PartPoints:
     origin_rows: dict[str, int]
     axis_rows: dict[str, tuple[int, int]] = field(default_factory=dict)
     planar: dict[tuple[str, int], np.ndarray] = field(default_factory=dict)
+    anchor_rows: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass
@@ -96,6 +100,12 @@ def layout(asset: Asset, pieces: list[Hull], piece_link: list[str], axis_span: f
     that span, carried by the parent part's field (``axis_rows``): a sample's axis then runs
     through where the parent took them, so the child stays seated at both ends however the
     parent was deformed.
+
+    A prismatic child part is attached where it sits, not at its joint's origin: its anchor (the
+    centre of its visuals at rest) is a point of the child and of its parent (``anchor_rows``).
+    A sliding joint's origin can lie anywhere on its axis (PartNet-Mobility often puts it at the
+    object's origin, far from a drawer), and a cage field far outside its pieces extrapolates
+    without bound; where the part sits, the parent's field is the one that shapes its slot.
     """
     frames = asset.link_transforms()
     tree = parts(asset)
@@ -125,9 +135,27 @@ def layout(asset: Asset, pieces: list[Hull], piece_link: list[str], axis_span: f
                 chunks.append(ends)
                 axis_rows[str(tree[c].joint)] = (row, row + 1)
                 row += 2
+        anchor_rows = {}
+        for sliding in [part, *(tree[c] for c in part.children)]:
+            anchor = _anchor(asset, sliding)
+            if anchor is not None:
+                chunks.append(anchor[None])
+                anchor_rows[sliding.top] = row
+                row += 1
         out.append(PartPoints(part, np.concatenate(chunks), visual_rows, piece_rows, origin_rows, axis_rows,
-                              planar))
+                              planar, anchor_rows))
     return Layout(asset, pieces, list(piece_link), out, frames)
+
+
+def _anchor(asset: Asset, part: Part) -> np.ndarray | None:
+    """(3,) the centre of the bounding box of prismatic ``part``'s visuals at rest, object frame, metres;
+    None for a part on another joint (or none), or with no visuals."""
+    joint = asset.joint(part.joint) if part.joint else None
+    vertices = [v.mesh.vertices for name in part.links for v in asset.links[name].visuals]
+    if joint is None or joint.type != "prismatic" or not vertices:
+        return None
+    stacked = np.concatenate(vertices)
+    return (stacked.min(axis=0) + stacked.max(axis=0)) / 2
 
 
 def _axis_ends(asset: Asset, child: Part, frames: dict[str, np.ndarray], axis_span: float) -> np.ndarray | None:
@@ -169,13 +197,20 @@ def _normals(mesh: SurfaceMesh, vertices: np.ndarray) -> np.ndarray:
 def attach(lay: Layout, displacements: list[np.ndarray]) -> list[np.ndarray]:
     """Displacements with every child part translated so its pivot follows its parent's field.
 
-    ``displacements[p]`` is (N_p, 3) for ``lay.parts[p].points``; parents come first.
+    ``displacements[p]`` is (N_p, 3) for ``lay.parts[p].points``; parents come first. A prismatic
+    child follows its parent at its anchor (see :func:`layout`), and its frame origin moves with
+    that anchor.
     """
     out = [np.asarray(d, np.float64).copy() for d in displacements]
     for p, pp in enumerate(lay.parts):
         for c in pp.part.children:
-            top = lay.parts[c].part.top
-            shift = out[p][pp.origin_rows[top]] - out[c][lay.parts[c].origin_rows[top]]
+            child = lay.parts[c]
+            top = child.part.top
+            if top in child.anchor_rows:
+                out[c][child.origin_rows[top]] = out[c][child.anchor_rows[top]]
+                shift = out[p][pp.anchor_rows[top]] - out[c][child.anchor_rows[top]]
+            else:
+                shift = out[p][pp.origin_rows[top]] - out[c][child.origin_rows[top]]
             out[c] += shift
     return out
 
@@ -519,8 +554,9 @@ def scaling_displacements(lay: Layout, factors: dict[str, np.ndarray]) -> list[n
             targets = [name] + [lay.parts[c].part.top for c in pp.part.children
                                 if lay.asset.parent_joint(lay.parts[c].part.top).parent == name]
             for t in targets:
-                i = pp.origin_rows[t]
-                disp[i] = (pp.points[i] - centre) * scale
+                for i in (pp.origin_rows[t], pp.anchor_rows.get(t)):
+                    if i is not None:
+                        disp[i] = (pp.points[i] - centre) * scale
             for c in pp.part.children:
                 joint = lay.parts[c].part.joint
                 if joint in pp.axis_rows and lay.asset.joint(joint).parent == name:

@@ -29,7 +29,9 @@ it minimises the linearised squared excesses plus ``damping`` times the squared
 distance from θ₀ in the shape metric (the pieces' mean squared vertex
 displacement, a quadratic form in θ − θ₀), so the correction ends at the
 clear code nearest the draw it can find rather than wherever its path led;
-a step is halved until E decreases. Where no halving lowers E (MuJoCo's contact
+a step is halved until E decreases. A fixed pull would balance the excesses
+short of clearing them, so where a step stalls the pull is relaxed (``relax``,
+a penalty continuation). Where no halving lowers E (MuJoCo's contact
 normal is not always the penetration direction, so the step can point the
 wrong way), the step follows a forward-difference gradient of E as MuJoCo
 measures it instead (``probe``). It stops when no contact exceeds the margin,
@@ -65,6 +67,12 @@ AT_MARGIN = 0.1
 """With ``anchor``, a contact within this share of the margin beyond it counts as at the margin: the
 pull towards the drawn θ settles an excess onto the margin from above instead of through it."""
 
+STALL = 0.9
+"""A step that leaves more than this share of the energy has stalled: the pull towards the drawn θ is relaxed."""
+
+RELAX_FLOOR = 1e-4
+"""The least share of its weight that relaxing leaves the pull towards the drawn θ."""
+
 Displace = Callable[[np.ndarray], list[np.ndarray]]
 """θ (P,) -> per part (N_p, 3) displacements of :class:`~artiaug.compose.Layout` points, metres; linear."""
 
@@ -88,6 +96,11 @@ class CorrectConfig:
             a step or two instead of approaching it from above (1: aim at the margin itself).
         jam: a sample whose only failure after correction is a part that jams in the driven
             dynamics, on contacts the sweep allows, is corrected once more to ``jam`` x the margin.
+        relax: where a step stalls (leaves more than :data:`STALL` of the energy) or no halving of
+            it lowers the energy, the pull towards the drawn θ is weakened by this factor, down to
+            :data:`RELAX_FLOOR` of its weight (1: never). A fixed pull balances the excesses it
+            resists short of clearing them; relaxing it as the steps stall is a penalty
+            continuation that ends at a clear code when one is near.
         probe: where no halving of the Gauss-Newton step lowers the energy, step instead along a
             forward-difference gradient of the energy itself (P + 1 sweeps), probing each
             parameter by ``probe`` x its unit of shape (0: stop there).
@@ -101,24 +114,25 @@ class CorrectConfig:
     min_share: float = 0.5
     aim: float = 0.5
     jam: float = 0.25
+    relax: float = 0.1
     probe: float = 1e-2
     anchor: bool = True
 
     def __post_init__(self) -> None:
         if (self.steps < 0 or not 0.0 <= self.margin < 1.0 or self.damping < 0 or self.retreat < 0
                 or not 0.0 < self.min_share <= 1.0 or not 0.0 <= self.aim <= 1.0
-                or not 0.0 < self.jam <= 1.0 or self.probe < 0):
+                or not 0.0 < self.jam <= 1.0 or not 0.0 < self.relax <= 1.0 or self.probe < 0):
             raise ArtiaugError(f"correction steps {self.steps}, margin {self.margin}, damping {self.damping}",
                                element="[correct]",
                                fix="use steps >= 0, 0 <= margin < 1, damping >= 0, retreat >= 0, "
-                                   "0 < min_share <= 1, 0 <= aim <= 1, 0 < jam <= 1 and probe >= 0")
+                                   "0 < min_share <= 1, 0 <= aim <= 1, 0 < jam <= 1, 0 < relax <= 1 and probe >= 0")
 
 
 @dataclass
 class CollisionField:
     """A linear sample family restricted to the rows of a layout that collision work reads.
 
-    Every piece's vertices, every frame origin and every axis point move exactly as ``displace`` moves
+    Every piece's vertices, every frame origin, axis point and anchor move exactly as ``displace`` moves
     them; the visual rows stay at zero (:func:`~artiaug.compose.compose` with
     ``visuals=False`` does not read them, given every limited joint's limits). A
     trial θ then costs a product with a few hundred rows instead of the whole
@@ -139,7 +153,8 @@ class CollisionField:
         rows = []
         for pp in lay.parts:
             pieces = [np.arange(r.start, r.stop) for r in pp.piece_rows.values()]
-            frames = [*pp.origin_rows.values(), *(r for ends in pp.axis_rows.values() for r in ends)]
+            frames = [*pp.origin_rows.values(), *pp.anchor_rows.values(),
+                      *(r for ends in pp.axis_rows.values() for r in ends)]
             rows.append(np.unique(np.concatenate([*pieces, np.array(frames, dtype=np.int64)])))
         units = [displace(np.eye(params)[k]) for k in range(params)]
         responses = [np.stack([u[p][r] for u in units]) if params else np.zeros((0, len(r), 3))
@@ -432,19 +447,26 @@ class Corrector:
         pm, found, energy = self._evaluate(theta, limits, target)
         before = (energy, max((e.new for e in found), default=0.0) / diagonal)
         history = [energy]
-        steps = 0
-        while found and steps < self.config.steps:
+        steps = tries = 0
+        pull = 1.0  # the share of its weight the pull towards the drawn θ keeps (see ``relax``)
+        while found and steps < self.config.steps and tries < 2 * self.config.steps:
+            tries += 1
             grads = depth_gradients(pm, self.lay, self.kinematics, theta, found)
             residual = np.array([e.new - self.config.aim * target for e in found])
-            mu = self.config.damping * max(float((grads**2).sum()) / max(grads.shape[1], 1), 1e-30)
+            mu = pull * self.config.damping * max(float((grads**2).sum()) / max(grads.shape[1], 1), 1e-30)
             rhs = grads.T @ residual + (mu * self.kinematics.metric @ (theta - drawn) if self.config.anchor else 0.0)
             step = -np.linalg.solve(grads.T @ grads + mu * self.kinematics.metric, rhs)
             taken = self._line_search(theta, step, energy, found, limits, target)
+            if taken is None and self.config.relax < 1 and pull > RELAX_FLOOR:
+                pull = max(pull * self.config.relax, RELAX_FLOOR)
+                continue
             if taken is None and self.config.probe > 0:
                 taken = self._line_search(theta, self._probe_step(theta, energy, limits, target),
                                           energy, found, limits, target, halvings=8)
             if taken is None:
                 break
+            if taken[3] > STALL * energy:
+                pull = max(pull * self.config.relax, RELAX_FLOOR)
             theta, pm, found, energy = taken
             history.append(energy)
             steps += 1

@@ -95,6 +95,32 @@ def test_child_parts_stay_attached_at_their_pivot(demo):
     np.testing.assert_allclose(_vertices(moved), _vertices(asset) + shifts[0], atol=1e-12)
 
 
+def test_a_sliding_part_follows_its_parent_where_it_sits_not_at_its_joint_origin(tmp_path):
+    """A drawer's joint origin lies at the cabinet's origin, far below the upper drawers, where a drawer's
+    own field extrapolates: a drawer that shrinks about its own centre inside an undeformed cabinet stays
+    centred where it was (attached at its anchor), and its frame moves with it, not by the extrapolation."""
+    rng = np.random.default_rng(4)
+    asset = make_demo_asset("StorageFurniture", rng, write_texture(tmp_path / "t.png", rng))
+    lay = layout(asset, *_pieces(asset))
+    displacements = []
+    for pp in lay.parts:
+        if pp.part.top not in pp.anchor_rows:  # the cabinet itself: undeformed
+            displacements.append(np.zeros_like(pp.points))
+            continue
+        centre = pp.points[pp.anchor_rows[pp.part.top]]
+        assert np.linalg.norm(centre - lay.frames[pp.part.top][:3, 3]) > 0.1  # far from its joint origin
+        displacements.append((pp.points - centre) * -0.2)
+    moved, _ = compose(lay, displacements)
+    sliding = [j for j in asset.joints if j.type == "prismatic"]
+    assert len(sliding) >= 2
+    before, after = asset.link_transforms(), moved.link_transforms()
+    for joint in sliding:
+        old, new = (np.concatenate([v.mesh.vertices for v in a.links[joint.child].visuals]) for a in (asset, moved))
+        np.testing.assert_allclose((new.min(0) + new.max(0)) / 2, (old.min(0) + old.max(0)) / 2, atol=1e-9)
+        np.testing.assert_allclose(np.ptp(new, axis=0), 0.8 * np.ptp(old, axis=0), rtol=1e-9)
+        np.testing.assert_allclose(after[joint.child][:3, 3], before[joint.child][:3, 3], atol=1e-9)
+
+
 def test_scaling_moves_joints_and_scales_prismatic_travel(demo):
     asset, lay, _, _ = demo
     factors = {name: np.array([1.2, 0.9, 1.1]) for name in asset.links}

@@ -130,6 +130,23 @@ def test_pulled_towards_the_draw_the_correction_changes_the_shape_less(post):
     assert sum(moved[True]) < 0.9 * sum(moved[False])
 
 
+@pytest.mark.parametrize("damping", [1.0, 10.0])
+def test_a_pull_that_holds_the_steps_short_of_clear_is_relaxed_until_they_clear(post, damping: float):
+    """A pull towards the draw heavier than the default balances the lid's contact with the post short
+    of clearing it: held fixed, the steps stall with energy left; relaxed as they stall, they go on
+    to a clear code, every step lowering the energy."""
+    lay, displace, params = post
+    limits = {"hinge": (-1.5, 0.0)}
+    admissible = lambda theta: bool(np.all(theta > -0.5))  # noqa: E731
+    results = {relax: Corrector.build(lay, displace, params, CONFIG, 1e-3,
+                                      CorrectConfig(steps=10, damping=damping, relax=relax, retreat=0, probe=0.0),
+                                      admissible=admissible).correct(np.zeros(params), limits)
+               for relax in (1.0, 0.1)}
+    assert not results[1.0].clear and results[1.0].energy[1] > 0
+    assert results[0.1].clear and results[0.1].energy[1] == 0.0
+    assert all(b < a for a, b in zip(results[0.1].history, results[0.1].history[1:], strict=False))
+
+
 def test_a_retreat_goes_no_deeper_than_halfway_from_the_references_own_contact_to_the_tolerance(post):
     """The reference's lid grazes the post at its lower limit; a sample whose lid swings far into it,
     corrected by retreat alone, keeps the largest share of its range whose deepest contact is at most

@@ -54,6 +54,8 @@ CARD_FILE = "README.md"
 """In an output folder: the dataset card (:mod:`artiaug.card`)."""
 EVALUATION_FILE = "evaluation.json"
 """In an evaluation's output folder: every method's scores per seed, and their means."""
+INDEX_FILE = "index.jsonl"
+"""In a dataset's output folder: one line per accepted asset of every category (:mod:`artiaug.stages.dataset`)."""
 
 
 def digest(*parts: object) -> str:

@@ -9,6 +9,8 @@
 - :mod:`~artiaug.stages.sample`: drawing, composing, exporting, validating and correcting samples.
 - :mod:`~artiaug.stages.correct`: correcting the rejected samples of an earlier run.
 - :mod:`~artiaug.stages.augment`: every stage in order.
+- :mod:`~artiaug.stages.dataset`: many categories at once, one index of their accepted assets.
+- :mod:`~artiaug.stages.engine`: where the independent work runs (this process, a pool, Ray).
 - :mod:`~artiaug.stages.evaluate`: ours and the baselines against held-out objects.
 
 Each reads the previous stage's artefacts from the work folder

@@ -28,6 +28,7 @@ from artiaug.io.workfolder import (
 from artiaug.render import RenderError, animation, contact_sheet, framing, render, write_animation, write_png
 from artiaug.settings import Settings
 from artiaug.stages import Stages, quiet
+from artiaug.stages.engine import Engine
 from artiaug.stages.ingest import default_work, demo_data, ingest, split
 from artiaug.stages.sample import SampleRecord, counts, reference_counts, sample
 from artiaug.stages.sync import sync
@@ -112,17 +113,28 @@ def card_facts(summary: AugmentSummary, records: list[SampleRecord], settings: S
                      [Path(p).relative_to(out).as_posix() for p in summary.animations])
 
 
-def augment(data: Path | None, category: str, out: Path, settings: Settings, *, work: Path | None = None,
-            device: str = "auto", force: bool = False, stages: Stages | None = None,
-            epochs: EpochProgress | None = None) -> AugmentSummary:
-    """Every stage in order: (demo data,) ingest, decompose, train, sync, sample, contact sheets, sweep
-    animations, dataset card, report.
+@dataclass
+class Prepared:
+    """A category ready to sample (:func:`prepare`): its data (``demo``: built-in objects written there),
+    work and output folders, shots (``references``: id -> object folder) and held-out objects, and
+    the seconds each stage took."""
 
-    ``data`` None runs on procedural demo objects of ``category``. Each stage
-    reuses what the work folder already holds for the same inputs and settings,
-    and samples already written to ``out`` with the same settings are kept.
-    ``stages(name, total)`` starts a stage's progress and returns its per-item callback.
-    """
+    category: str
+    data: Path
+    demo: bool
+    work: Path
+    out: Path
+    shots: list[str]
+    held_out: list[str]
+    references: dict[str, Path]
+    times: dict[str, float]
+
+
+def prepare(data: Path | None, category: str, out: Path, settings: Settings, *, work: Path | None = None,
+            device: str = "auto", force: bool = False, stages: Stages | None = None,
+            epochs: EpochProgress | None = None) -> Prepared:
+    """The stages before sampling: (demo data,) ingest, decompose, train, sync; ``out`` checked against
+    the settings its samples were made with (see :func:`augment`)."""
     stages = stages or quiet
     work = Path(work) if work else default_work(category)
     out = Path(out)
@@ -156,27 +168,51 @@ def augment(data: Path | None, category: str, out: Path, settings: Settings, *, 
     t = time.perf_counter()
     sync(work, shots, settings.sync, seed=settings.seed, device=device, progress=stages("sync", len(shots)))
     times["sync"] = time.perf_counter() - t
-    t = time.perf_counter()
     folders = ingested.folders
-    references = {s: folders[s] for s in shots}
-    records = sample(work, references, out, settings, progress=stages("sample", len(shots) * settings.per_shape))
+    return Prepared(category, Path(data), demo, work, out, shots, held_out, {s: folders[s] for s in shots}, times)
+
+
+def finish(prepared: Prepared, settings: Settings, records: list[SampleRecord]) -> AugmentSummary:
+    """After sampling: contact sheets, sweep animations, the dataset card and ``report.json`` (the
+    sample report with the summary added)."""
+    out, times = prepared.out, dict(prepared.times)
     report = read_json(out / REPORT_FILE)
-    times["sample"] = time.perf_counter() - t
+    sampled = {r: f for r, f in prepared.references.items() if r not in report["skipped"]}
     t = time.perf_counter()
-    sheets = write_sheets(out, {r: f for r, f in references.items() if r not in report["skipped"]}, records,
-                          settings.sheet)
+    sheets = write_sheets(out, sampled, records, settings.sheet)
     times["contact sheets"] = time.perf_counter() - t
     t = time.perf_counter()
-    animated = write_animations(out, {r: f for r, f in references.items() if r not in report["skipped"]}, records,
-                                settings.animations) if settings.animations else []
+    animated = write_animations(out, sampled, records, settings.animations) if settings.animations else []
     times["animations"] = time.perf_counter() - t
     total = counts("all", records)
-    summary = AugmentSummary(category, str(data), str(out), shots, held_out, attempted=total.attempted,
-                             passed=total.passed, rejected=total.attempted - total.passed, first_try=total.first_try,
-                             corrected=total.corrected, trimmed=total.trimmed, reasons=total.reasons,
-                             stage_seconds=times, sheets=[str(p) for p in sheets],
+    summary = AugmentSummary(prepared.category, str(prepared.data), str(out), prepared.shots, prepared.held_out,
+                             attempted=total.attempted, passed=total.passed, rejected=total.attempted - total.passed,
+                             first_try=total.first_try, corrected=total.corrected, trimmed=total.trimmed,
+                             reasons=total.reasons, stage_seconds=times, sheets=[str(p) for p in sheets],
                              animations=[str(p) for p in animated], skipped=report["skipped"])
-    card = dataset_card(card_facts(summary, records, settings, demo))
+    card = dataset_card(card_facts(summary, records, settings, prepared.demo))
     atomic_file(out / CARD_FILE, lambda staged: staged.write_text(card, encoding="utf-8"))
     write_json(out / REPORT_FILE, {"summary": summary, **report})
     return summary
+
+
+def augment(data: Path | None, category: str, out: Path, settings: Settings, *, work: Path | None = None,
+            device: str = "auto", force: bool = False, stages: Stages | None = None,
+            epochs: EpochProgress | None = None, engine: Engine | None = None) -> AugmentSummary:
+    """Every stage in order: (demo data,) ingest, decompose, train, sync, sample, contact sheets, sweep
+    animations, dataset card, report.
+
+    ``data`` None runs on procedural demo objects of ``category``. Each stage
+    reuses what the work folder already holds for the same inputs and settings,
+    and samples already written to ``out`` with the same settings are kept.
+    ``stages(name, total)`` starts a stage's progress and returns its per-item callback.
+    Samples are made on ``engine`` (default: this process), with the same outcome on any.
+    """
+    stages = stages or quiet
+    prepared = prepare(data, category, out, settings, work=work, device=device, force=force, stages=stages,
+                       epochs=epochs)
+    t = time.perf_counter()
+    records = sample(prepared.work, prepared.references, prepared.out, settings, engine=engine,
+                     progress=stages("sample", len(prepared.shots) * settings.per_shape))
+    prepared.times["sample"] = time.perf_counter() - t
+    return finish(prepared, settings, records)

@@ -10,13 +10,19 @@ from __future__ import annotations
 
 import logging
 import os
+import resource
 import shutil
+import socket
 import time
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import dataclass, field, replace
+from functools import partial
 from pathlib import Path
-from typing import get_args
+from typing import Any, get_args
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from artiaug.asset import Asset
 from artiaug.card import ReferenceCounts
@@ -42,7 +48,8 @@ from artiaug.metrics import mean_distance
 from artiaug.settings import Mode, Settings
 from artiaug.simready import Hull, SimReadyConfig, make_sim_ready
 from artiaug.stages import Progress, seeded_rng
-from artiaug.stages.decompose import pieces_in_link_frames
+from artiaug.stages.decompose import pieces_in_link_frames, read_decompose
+from artiaug.stages.engine import Engine, Inline
 from artiaug.stages.sync import Reference, read_reference, read_sync
 from artiaug.synchronize import CodeModel, fit_code_model, synchronize
 from artiaug.validate import AssetReport, ValidateConfig, validate_asset
@@ -77,6 +84,11 @@ class SampleRecord:
             (bends, kinks), a share of the part's diagonal (:func:`artiaug.fidelity.part_distortion`).
         gaps: revolute joint -> how much farther its child lies from the joint's axis than in the
             reference, a share of the diagonal (:func:`artiaug.fidelity.joint_gaps`).
+        code: the (P,) parameters θ of the version kept (see :meth:`Generator.displace`).
+        joints: every movable joint of it: name, type and limits (radians or metres).
+        bbox: its visual bounding box at rest, ``[[x, y, z], [x, y, z]]``, metres.
+        worker: the process that made the attempt (``host:pid``) and ``peak_mb`` its peak resident
+            memory by the attempt's end, MB.
     """
 
     name: str
@@ -102,6 +114,11 @@ class SampleRecord:
     path: str
     distortion: dict[str, float] = field(default_factory=dict)
     gaps: dict[str, float] = field(default_factory=dict)
+    code: list[float] = field(default_factory=list)
+    joints: list[dict] = field(default_factory=list)
+    bbox: list[list[float]] = field(default_factory=list)
+    worker: str = ""
+    peak_mb: float = 0.0
 
 
 @dataclass
@@ -414,7 +431,7 @@ def attempt(ref: ReferenceState, index: int, name: str, out: Path, settings: Set
         return limits
 
     def again(folder: Path = staged) -> Outcome:
-        extra = {"correction": correction, "trimmed": trimmed}
+        extra = {"correction": {k: v for k, v in correction.items() if k != "seconds"}, "trimmed": trimmed}
         result = stage(asset, pieces, lay.piece_link, folder, settings, {**provenance, **extra}, ref.starts)
         seconds[0] += result.seconds_export
         seconds[1] += result.seconds_validate
@@ -498,7 +515,11 @@ def attempt(ref: ReferenceState, index: int, name: str, out: Path, settings: Set
                         "" if outcome.passed else outcome.reason, outcome.failed, first.failed, redraws, shrink,
                         bool(correction), correction, {n: r["given_up"] for n, r in trimmed.items()},
                         range_kept(lay.asset, limits), apd, composed,
-                        seconds[0], seconds[1], seconds[2], str(final), distortion, gaps)
+                        seconds[0], seconds[1], seconds[2], str(final), distortion, gaps,
+                        [float(v) for v in params],
+                        [{"name": j.name, "type": j.type, "lower": float(j.lower), "upper": float(j.upper)}
+                         for j in asset.movable_joints()],
+                        [[float(v) for v in corner] for corner in asset.bbox()])
 
 
 def _worst_new(outcome: Outcome) -> float:
@@ -545,11 +566,250 @@ def sample_name(ref_id: str, mode: str, index: int) -> str:
     return f"{ref_id}-{mode[:4]}-{index:03d}" if mode != "synchronized" else f"{ref_id}-{index:03d}"
 
 
+@dataclass(frozen=True)
+class AttemptJob:
+    """One attempt, as any process runs it (:func:`run_attempt`).
+
+    Attributes:
+        work: the work folder; ``reference`` the reference's id and ``folder`` its object folder.
+        out: the output folder the sample goes to.
+        settings: the run's settings; ``mode`` its sampling mode; ``index`` the attempt's index.
+        basis: the fingerprint of everything the reference's sampling state is built from (the
+            run's settings, mode and synchronization, and the decomposition).
+    """
+
+    work: Path
+    reference: str
+    folder: Path
+    out: Path
+    settings: Settings
+    mode: str
+    index: int
+    basis: str
+
+
+STATES_KEPT = 4
+"""Reference sampling states a process keeps for the attempts it runs next (each is built in seconds)."""
+
+_states: dict[tuple[str, ...], ReferenceState] = {}
+
+
+def forget_states() -> None:
+    """Let go of the reference states this process built (:func:`run_attempt`), once its runs are done."""
+    _states.clear()
+
+
+def run_attempt(job: AttemptJob) -> SampleRecord:
+    """:func:`attempt` ``job``, on whatever process runs it, its linear algebra on one thread (see
+    :mod:`artiaug.stages.engine`); a process builds each reference's :class:`ReferenceState` once and
+    keeps the last :data:`STATES_KEPT`."""
+    key = (str(job.work), job.reference, str(job.folder), job.mode, job.basis)
+    with threadpool_limits(limits=1):
+        state = _states.get(key)
+        if state is None:
+            while len(_states) >= STATES_KEPT:
+                _states.pop(next(iter(_states)))
+            state = _states[key] = reference_state(job.work, job.reference, job.folder, job.mode, job.settings)
+        record = attempt(state, job.index, sample_name(job.reference, job.mode, job.index), job.out, job.settings)
+    return replace(record, worker=f"{socket.gethostname()}:{os.getpid()}",
+                   peak_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
+
+
+@dataclass
+class ReferencePlan:
+    """The attempts of one reference: in index order, until ``per_shape`` have passed or ``cap`` were made.
+
+    No more attempts are in flight than could still be needed (those passed and those running
+    never exceed ``per_shape``), so however many run at once, the attempts made are exactly those a
+    run one at a time makes. Attempts of an earlier run (``previous``) whose folders are still on
+    disk are taken as they are.
+    """
+
+    reference: str
+    folder: Path
+    per_shape: int
+    cap: int
+    previous: dict[int, SampleRecord] = field(default_factory=dict)
+    done: dict[int, SampleRecord] = field(default_factory=dict)
+    running: set[int] = field(default_factory=set)
+    next_index: int = 0
+    error: str | None = None
+
+    @property
+    def passed(self) -> int:
+        return sum(r.passed for r in self.done.values())
+
+    def take(self) -> int | None:
+        """The index of the next attempt to run (now running), or None while none is needed."""
+        while self.error is None and self.next_index < self.cap and self.passed + len(self.running) < self.per_shape:
+            index = self.next_index
+            self.next_index += 1
+            old = self.previous.get(index)
+            if old is not None and Path(old.path).is_dir():
+                self.done[index] = old
+                continue
+            self.running.add(index)
+            return index
+        return None
+
+    def settle(self, index: int, record: SampleRecord | None, error: str | None = None) -> None:
+        """Attempt ``index`` ended with ``record``, or could not be made (``error``: the reference is skipped)."""
+        self.running.discard(index)
+        if error is not None:
+            self.error = self.error or error
+        elif record is not None:
+            self.done[index] = record
+
+    @property
+    def finished(self) -> bool:
+        return not self.running and (self.error is not None or self.passed >= self.per_shape
+                                     or self.next_index >= self.cap)
+
+    def records(self) -> list[SampleRecord]:
+        return [] if self.error is not None else [self.done[i] for i in sorted(self.done)]
+
+
+@dataclass
+class SampleRun:
+    """Sampling a set of references into one output folder (see :func:`sample`): its plans, one per
+    reference, and the fingerprint its ``report.json`` carries."""
+
+    work: Path
+    out: Path
+    settings: Settings
+    mode: str
+    fingerprint: str
+    basis: str
+    plans: list[ReferencePlan]
+
+    @classmethod
+    def open(cls, work: Path, references: dict[str, Path], out: Path, settings: Settings,
+             mode: str = "synchronized") -> SampleRun:
+        """A run of ``settings.per_shape`` accepted samples of every reference (object id -> folder): an
+        earlier run's attempts with the same settings, mode and synchronization are kept; those of
+        an earlier run with other settings are removed, so the folder never mixes runs, and so is
+        what a killed run left half-written (its staging folder and temporary files)."""
+        out = Path(out)
+        keep_apart(out, "--out", {"--work": work, **{f"reference {r}": f for r, f in references.items()}})
+        for stale in [out / ".staging", *out.glob(".*.tmp")]:  # left by a run that was killed
+            if stale.is_dir():
+                shutil.rmtree(stale)
+            elif stale.exists():
+                stale.unlink()
+        fingerprint = digest(settings.as_dict(), mode, sorted(references), read_sync(work).fingerprint
+                             if mode != "scaling" else None)
+        previous: dict[str, SampleRecord] = {}
+        report = current(out / REPORT_FILE, fingerprint)
+        if report is not None:
+            previous = {r["name"]: SampleRecord(**r) for r in report.get("samples", [])}
+        elif (out / REPORT_FILE).is_file():
+            for name in (str(r.get("name", "")) for r in read_json(out / REPORT_FILE).get("samples", [])):
+                if name and Path(name).name == name:  # a sample folder's own name, nothing above it
+                    _remove_sample(out, name)
+        cap = settings.attempts * settings.per_shape
+        plans = [ReferencePlan(ref_id, Path(folder), settings.per_shape, cap,
+                               {r.attempt: r for r in previous.values() if r.reference == ref_id and r.mode == mode})
+                 for ref_id, folder in references.items()]
+        return cls(Path(work), out, settings, mode, fingerprint, digest(fingerprint, read_decompose(work).fingerprint),
+                   plans)
+
+    def job(self, plan: ReferencePlan, index: int) -> AttemptJob:
+        return AttemptJob(self.work, plan.reference, plan.folder, self.out, self.settings, self.mode, index, self.basis)
+
+    @property
+    def finished(self) -> bool:
+        return all(plan.finished for plan in self.plans)
+
+    def skipped(self) -> dict[str, str]:
+        return {p.reference: p.error for p in self.plans if p.error is not None}
+
+    def records(self) -> list[SampleRecord]:
+        return [r for plan in self.plans for r in plan.records()]
+
+    def write(self) -> None:
+        """``report.json`` with the attempts so far, so an interrupted run resumes from them."""
+        write_json(self.out / REPORT_FILE, {"fingerprint": self.fingerprint, "samples": self.records(),
+                                            "skipped": self.skipped()})
+
+    def close(self) -> list[SampleRecord]:
+        """The finished run's records, its report written; a skipped reference's attempts are removed,
+        and every reference skipped is an error."""
+        for plan in self.plans:
+            if plan.error is not None:
+                log.warning("skipped reference %s: %s", plan.reference, plan.error)
+                for record in plan.done.values():
+                    _remove_sample(self.out, record.name)
+            elif plan.passed < plan.per_shape:
+                log.warning("%s: %d of %d samples accepted after %d attempts", plan.reference, plan.passed,
+                            plan.per_shape, plan.cap)
+        self.write()
+        shutil.rmtree(self.out / ".staging", ignore_errors=True)
+        skipped = self.skipped()
+        if self.plans and len(skipped) == len(self.plans):
+            first = next(iter(skipped.values()))
+            raise ArtiaugError(f"no reference could be sampled ({len(skipped)} skipped: {first})",
+                               path=self.out / REPORT_FILE, element="skipped",
+                               fix="see each reference's reason in the report")
+        return self.records()
+
+
+class Scheduler:
+    """Keeps an engine's ``width`` of tasks in flight: the attempts of any number of runs (each run's
+    references in order, each reference's attempts in index order), and any other task given it."""
+
+    def __init__(self, engine: Engine, progress: Callable[[SampleRun, SampleRecord], None] | None = None) -> None:
+        self.engine = engine
+        self.progress = progress
+        self.runs: list[SampleRun] = []
+        self.tasks: dict[Future, Callable[[Future], None]] = {}
+
+    def submit(self, then: Callable[[Future], None], fn: Callable[..., Any], *args: Any) -> None:
+        """Run ``fn(*args)`` on the engine; ``then(future)`` is called with it once it is done."""
+        self.tasks[self.engine.submit(fn, *args)] = then
+
+    def add(self, run: SampleRun) -> None:
+        self.runs.append(run)
+
+    def _fill(self) -> None:
+        while len(self.tasks) < self.engine.width:
+            found = next(((run, plan, index) for run in self.runs for plan in run.plans
+                          if (index := plan.take()) is not None), None)
+            if found is None:
+                return
+            run, plan, index = found
+            self.submit(partial(self._attempted, run, plan, index), run_attempt, run.job(plan, index))
+
+    def _attempted(self, run: SampleRun, plan: ReferencePlan, index: int, future: Future) -> None:
+        try:
+            record = future.result()
+        except ArtiaugError as exc:
+            plan.settle(index, None, str(exc))
+            return
+        plan.settle(index, record)
+        if plan.error is not None:  # the reference was skipped while this attempt ran
+            _remove_sample(run.out, record.name)
+            return
+        run.write()
+        if self.progress:
+            self.progress(run, record)
+
+    def step(self) -> bool:
+        """Fill the engine, wait for one task to end and hand it on; False once nothing is left to run."""
+        self._fill()
+        if not self.tasks:
+            return False
+        done, _ = wait(self.tasks, return_when=FIRST_COMPLETED)
+        for future in done:
+            self.tasks.pop(future)(future)
+        return True
+
+
 def sample(work: Path, references: dict[str, Path], out: Path, settings: Settings, mode: str = "synchronized",
-           progress: Progress | None = None) -> list[SampleRecord]:
+           progress: Progress | None = None, engine: Engine | None = None) -> list[SampleRecord]:
     """``settings.per_shape`` accepted samples of every reference (object id -> folder), each exported
     and validated (corrected and trimmed where it fails), drawing new codes for rejected ones up to
-    ``settings.attempts`` x ``per_shape`` attempts per reference.
+    ``settings.attempts`` x ``per_shape`` attempts per reference; on ``engine`` (default: this
+    process), with the same outcome on any.
 
     Attempts already under ``out`` (or ``out/rejected``) from an earlier run with the
     same settings, mode and synchronization are kept and reported again, not redone;
@@ -559,55 +819,15 @@ def sample(work: Path, references: dict[str, Path], out: Path, settings: Setting
     is skipped with one logged line naming it, why and what to do, and listed in ``report.json``
     under ``skipped``; the others carry on. Every reference skipped is an error.
     """
-    out = Path(out)
-    keep_apart(out, "--out", {"--work": work, **{f"reference {r}": f for r, f in references.items()}})
-    fingerprint = digest(settings.as_dict(), mode, sorted(references), read_sync(work).fingerprint
-                          if mode != "scaling" else None)
-    previous = {}
-    report = current(out / REPORT_FILE, fingerprint)
-    if report is not None:
-        previous = {r["name"]: SampleRecord(**r) for r in report.get("samples", [])}
-    elif (out / REPORT_FILE).is_file():
-        for name in (str(r.get("name", "")) for r in read_json(out / REPORT_FILE).get("samples", [])):
-            if name and Path(name).name == name:  # a sample folder's own name, nothing above it
-                _remove_sample(out, name)
-    records: list[SampleRecord] = []
-    skipped: dict[str, str] = {}
-    cap = settings.attempts * settings.per_shape
-    for ref_id, folder in references.items():
-        state: ReferenceState | None = None
-        mine: list[SampleRecord] = []
-        accepted = index = 0
-        try:
-            while accepted < settings.per_shape and index < cap:
-                name = sample_name(ref_id, mode, index)
-                if progress:
-                    progress(name)
-                old = previous.get(name)
-                if old is not None and Path(old.path).is_dir():
-                    record = old
-                else:
-                    state = state or reference_state(work, ref_id, folder, mode, settings)
-                    record = attempt(state, index, name, out, settings)
-                mine.append(record)
-                accepted += record.passed
-                index += 1
-        except ArtiaugError as exc:
-            log.warning("skipped reference %s: %s", ref_id, exc)
-            skipped[ref_id] = str(exc)
-            for record in mine:
-                _remove_sample(out, record.name)
-            mine = []
-        records.extend(mine)
-        if mine and accepted < settings.per_shape:
-            log.warning("%s: %d of %d samples accepted after %d attempts", ref_id, accepted, settings.per_shape, cap)
-        # so an interrupted run resumes from here
-        write_json(out / REPORT_FILE, {"fingerprint": fingerprint, "samples": records, "skipped": skipped})
-    shutil.rmtree(out / ".staging", ignore_errors=True)
-    if references and len(skipped) == len(references):
-        raise ArtiaugError(f"no reference could be sampled ({len(skipped)} skipped: {next(iter(skipped.values()))})",
-                           path=out / REPORT_FILE, element="skipped", fix="see each reference's reason in the report")
-    return records
+    run = SampleRun.open(work, references, out, settings, mode)
+    scheduler = Scheduler(engine or Inline(), (lambda _, record: progress(record.name)) if progress else None)
+    scheduler.add(run)
+    try:
+        while scheduler.step():
+            pass
+    finally:
+        forget_states()
+    return run.close()
 
 
 def counts(name: str, records: list[SampleRecord]) -> ReferenceCounts:
