@@ -95,6 +95,11 @@ def test_a_killed_run_resumes_to_what_an_uninterrupted_run_delivers(pooled: Path
     _run(pooled, "killed", "--jobs", "2")
     assert digests(pooled / "killed") == digests(pooled / "pool")
     assert not list((pooled / "killed").rglob("*.tmp")) and not list((pooled / "killed").rglob(".staging"))
+    _run(pooled, "killed", "--jobs", "2")  # once more: every attempt is on disk, none is made again
+    report = json.loads((pooled / "killed" / "report.json").read_text())
+    assert all(c["finished"] and c["accepted"] == SHOTS * PER_SHAPE for c in report["categories"])
+    assert not report["workers"]
+    assert digests(pooled / "killed") == digests(pooled / "pool")
 
 
 def test_dataset_options_that_cannot_work_are_one_line(tmp_path: Path):

@@ -102,7 +102,7 @@ def dataset(data: Path | None, categories: list[str], out: Path, settings: dict[
             work: Path | None = None, device: str = "auto", force: bool = False,
             progress: DatasetProgress | None = None) -> DatasetSummary:
     """Every category of ``categories`` (each with its ``settings``) from ``data`` (None: the built-in demo
-    objects) into ``out/<Category>``, on ``engine``; work folders ``work/<Category>`` (default
+    objects) into ``out/<Category>``, on ``engine``, with work folders ``<work>/<Category>`` (default
     ``work/<Category>``). A category that cannot be made is reported with why and the others carry on;
     none made is an error."""
     if not categories:
@@ -151,12 +151,16 @@ def dataset(data: Path | None, categories: list[str], out: Path, settings: dict[
     for category in categories:
         scheduler.submit(partial(prepared, category), _prepare, data, category, out / category, settings[category],
                          root / category, device, force)
+    def close_finished() -> None:
+        for category, (ready, run, began) in runs.items():
+            if run.finished and not reports[category].finished:
+                _finish(reports[category], ready, run, settings[category], began)
+                tell(reports[category])
+
     try:
         while scheduler.step():
-            for category, (ready, run, began) in runs.items():
-                if run.finished and not reports[category].finished:
-                    _finish(reports[category], ready, run, settings[category], began)
-                    tell(reports[category])
+            close_finished()
+        close_finished()  # runs whose every attempt an earlier run had made finish without a task
     finally:
         forget_states()
     made_any = [c for c in categories if not reports[c].error]
