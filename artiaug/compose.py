@@ -10,7 +10,8 @@ convex pieces, with
 - visual meshes moved vertex by vertex (topology, UVs and materials kept;
   normals recomputed per smoothing group),
 - every child part translated so that its joint pivot lands where the parent's
-  field takes it (parts stay attached); a revolute axis keeps its direction,
+  field takes it (parts stay attached); a sliding part that sits in a slot of
+  its parent keeps its fit in it (:class:`Slot`); a revolute axis keeps its direction,
   or, where the layout holds its two axis points (a handle between its ears),
   runs through where the parent's field took them,
 - prismatic travel scaled with the child part's extent along its axis,
@@ -44,7 +45,8 @@ class PartPoints:
     Attributes:
         part: the part (links, top link, joint).
         points: (N, 3) float64, metres: visual vertices, then piece vertices, then link origins,
-            then the ends of the axes of the children's hinges, then the anchors of sliding parts.
+            then the ends of the axes of the children's hinges, then the anchors of sliding parts,
+            then the walls of the slots its sliding children sit in.
         visual_rows: (link, visual index) -> slice of ``points``.
         piece_rows: piece index -> slice of ``points``.
         origin_rows: link name -> row of its frame origin (the part's links and its children's tops).
@@ -57,6 +59,8 @@ class PartPoints:
         anchor_rows: top link name -> row of the anchor of a prismatic part (the centre of its
             visuals' bounding box at rest), in that part and in its parent part: the point where
             :func:`attach` makes the child follow its parent (see :func:`layout`).
+        slots: top link name of a sliding child part -> the slots (:class:`Slot`) of this part that bound it,
+            one per direction (its axis, and across it).
     """
 
     part: Part
@@ -67,6 +71,38 @@ class PartPoints:
     axis_rows: dict[str, tuple[int, int]] = field(default_factory=dict)
     planar: dict[tuple[str, int], np.ndarray] = field(default_factory=dict)
     anchor_rows: dict[str, int] = field(default_factory=dict)
+    slots: dict[str, list[Slot]] = field(default_factory=dict)
+
+
+SLOT_GAP = 0.25
+"""A parent part bounds a sliding child along a direction (a :class:`Slot`) where its walls lie on both
+sides of the child, each within this share of the child's extent along that direction from the
+child's side."""
+
+
+@dataclass(frozen=True)
+class Slot:
+    """Two walls of a parent part that bound a sliding child part along one direction: across its
+    axis, the parent's pieces met from the child's anchor on either side (a drawer's shelves below
+    and above it, its cabinet's sides); along its axis, the piece met behind it (a cabinet's back)
+    and, on the open side, the mouth of the slot (the front edges of the pieces that bound it across).
+
+    The parent's field moves the two walls; :func:`attach` gives the child, along ``direction``, the
+    affine map that takes the rest walls to the moved ones (the child keeps its fit, its gaps scaled
+    with the slot) in place of the affine part of its own displacement along ``direction`` (scale,
+    shift and the shear that would tilt it in the slot), whose other part (its change of shape) it
+    keeps. A drawer's own field and its cabinet's come from different pieces, and where they disagree
+    the drawer would otherwise sink into a shelf or stand out of the cabinet's front.
+
+    Attributes:
+        direction: (3,) unit vector, object frame: the joint's axis or one across it.
+        lower: rows of the parent part's points that make the wall on the side against ``direction``
+            (a wall stands where their mean is); ``upper`` the wall along it.
+    """
+
+    direction: np.ndarray
+    lower: tuple[int, ...]
+    upper: tuple[int, ...]
 
 
 @dataclass
@@ -106,6 +142,9 @@ def layout(asset: Asset, pieces: list[Hull], piece_link: list[str], axis_span: f
     A sliding joint's origin can lie anywhere on its axis (PartNet-Mobility often puts it at the
     object's origin, far from a drawer), and a cage field far outside its pieces extrapolates
     without bound; where the part sits, the parent's field is the one that shapes its slot.
+    Where the parent's pieces bound the part on both sides across its axis (:data:`SLOT_GAP`), it
+    sits in a slot: the walls around it (across its axis and along it) are points of the parent too
+    (``slots``), and the part keeps its fit between them (:class:`Slot`).
     """
     frames = asset.link_transforms()
     tree = parts(asset)
@@ -135,15 +174,30 @@ def layout(asset: Asset, pieces: list[Hull], piece_link: list[str], axis_span: f
                 chunks.append(ends)
                 axis_rows[str(tree[c].joint)] = (row, row + 1)
                 row += 2
-        anchor_rows = {}
+        anchor_rows, slots = {}, {}
         for sliding in [part, *(tree[c] for c in part.children)]:
             anchor = _anchor(asset, sliding)
             if anchor is not None:
                 chunks.append(anchor[None])
                 anchor_rows[sliding.top] = row
                 row += 1
+        held = {m: pieces[m] for m in piece_rows}
+        for child in (tree[c] for c in part.children):
+            if child.top not in anchor_rows or not any(link in child.links for link in piece_link):
+                continue
+            slots[child.top] = []
+            for direction, sides in _slot_walls(asset, held, child, frames):
+                walls = []
+                for side in sides:
+                    if isinstance(side, np.ndarray):  # a point a ray met: a point of the part
+                        chunks.append(side[None])
+                        walls.append((row,))
+                        row += 1
+                    else:  # vertices of the part's pieces
+                        walls.append(tuple(piece_rows[m].start + k for m, k in side))
+                slots[child.top].append(Slot(direction, *walls))
         out.append(PartPoints(part, np.concatenate(chunks), visual_rows, piece_rows, origin_rows, axis_rows,
-                              planar, anchor_rows))
+                              planar, anchor_rows, {t: s for t, s in slots.items() if s}))
     return Layout(asset, pieces, list(piece_link), out, frames)
 
 
@@ -156,6 +210,89 @@ def _anchor(asset: Asset, part: Part) -> np.ndarray | None:
         return None
     stacked = np.concatenate(vertices)
     return (stacked.min(axis=0) + stacked.max(axis=0)) / 2
+
+
+Wall = np.ndarray | list[tuple[int, int]]
+"""One wall of a slot as :func:`_slot_walls` finds it: a (3,) point where a ray met a piece, or the
+(piece, vertex) pairs of the vertices that make it."""
+
+
+def _slot_walls(asset: Asset, hulls: dict[int, Hull], child: Part, frames: dict[str, np.ndarray]
+                ) -> list[tuple[np.ndarray, tuple[Wall, Wall]]]:
+    """The slot of the parent's convex ``hulls`` (piece index -> hull) around sliding part ``child``:
+    (direction (3,), (the wall against it, the wall along it)) for its axis and two directions across
+    it, object frame (see :class:`Slot`); a direction where the walls do not bound the child within
+    :data:`SLOT_GAP` of its extent is left out, and the axis too where none across it is kept."""
+    anchor = _anchor(asset, child)
+    joint = asset.joint(child.joint) if child.joint else None
+    assert anchor is not None and joint is not None  # a sliding part with visuals
+    axis = frames[child.top][:3, :3] @ joint.axis
+    axis = axis / np.linalg.norm(axis)
+    vertices = np.concatenate([v.mesh.vertices for name in child.links for v in asset.links[name].visuals])
+    planes = {m: plane_equations(h) for m, h in hulls.items()}
+
+    def fits(direction: np.ndarray, low: float, high: float) -> bool:
+        along = (vertices - anchor) @ direction
+        reach = SLOT_GAP * float(np.ptp(along))
+        return abs(along.min() - low) <= reach and abs(high - along.max()) <= reach
+
+    out: list[tuple[np.ndarray, tuple[Wall, Wall]]] = []
+    bounding: set[int] = set()
+    for direction in _across(axis):
+        lower, upper = _ray_entry(planes, anchor, -direction), _ray_entry(planes, anchor, direction)
+        if lower is None or upper is None or not fits(direction, -lower[0], upper[0]):
+            continue
+        bounding |= {lower[1], upper[1]}
+        out.append((direction, (anchor - lower[0] * direction, anchor + upper[0] * direction)))
+    if not out:
+        return out
+    sides: list[Wall] = []
+    for sign in (-1.0, 1.0):
+        met = _ray_entry(planes, anchor, sign * axis)
+        if met is not None:
+            sides.append(anchor + sign * met[0] * axis)
+            continue
+        mouth = []  # the open side: the edges of the bounding pieces on that side
+        for m in sorted(bounding):
+            along = sign * hulls[m].vertices @ axis
+            mouth += [(m, int(k)) for k in np.flatnonzero(along >= along.max() - 1e-9 * (1 + abs(along.max())))]
+        sides.append(mouth)
+    low, high = (float(np.mean([hulls[m].vertices[k] @ axis for m, k in side])) if isinstance(side, list)
+                 else float(side @ axis) for side in sides)
+    if fits(axis, low - anchor @ axis, high - anchor @ axis):
+        out.insert(0, (axis, (sides[0], sides[1])))
+    return out
+
+
+def _across(axis: np.ndarray) -> list[np.ndarray]:
+    """Two unit vectors across unit ``axis`` (3,), orthogonal to it and to each other: the object axis
+    least aligned with it made orthogonal to it, and their cross product (for an axis along an object
+    axis, the two other object axes)."""
+    first, second = np.argsort(np.abs(axis), kind="stable")[:2]
+    seed = np.eye(3)[min(first, second)]
+    u = seed - (seed @ axis) * axis
+    u /= np.linalg.norm(u)
+    return [u, np.cross(axis, u)]
+
+
+def _ray_entry(planes: dict[int, np.ndarray], origin: np.ndarray, direction: np.ndarray
+               ) -> tuple[float, int] | None:
+    """(metres along the ray from ``origin`` (3,) in unit ``direction`` (3,) to where it first enters one
+    of the convex solids given by (F, 4) ``planes`` (see :func:`plane_equations`), that solid's key);
+    None where it enters none, or starts inside one."""
+    best = None
+    for key, plane in planes.items():
+        rate, room = plane[:, :3] @ direction, plane[:, 3] - plane[:, :3] @ origin
+        if np.any((np.abs(rate) <= 1e-12) & (room < 0)):  # parallel to a face it lies outside of
+            continue
+        enter, leave = rate < -1e-12, rate > 1e-12
+        near = float(np.max(room[enter] / rate[enter], initial=0.0))
+        far = float(np.min(room[leave] / rate[leave], initial=np.inf))
+        if near <= 0.0 or near > far:  # from inside, or past it
+            continue
+        if best is None or near < best[0]:
+            best = (near, key)
+    return best
 
 
 def _axis_ends(asset: Asset, child: Part, frames: dict[str, np.ndarray], axis_span: float) -> np.ndarray | None:
@@ -206,6 +343,8 @@ def attach(lay: Layout, displacements: list[np.ndarray]) -> list[np.ndarray]:
         for c in pp.part.children:
             child = lay.parts[c]
             top = child.part.top
+            for slot in pp.slots.get(top, ()):
+                _fit(pp, out[p], child, out[c], slot)
             if top in child.anchor_rows:
                 out[c][child.origin_rows[top]] = out[c][child.anchor_rows[top]]
                 shift = out[p][pp.anchor_rows[top]] - out[c][child.anchor_rows[top]]
@@ -213,6 +352,30 @@ def attach(lay: Layout, displacements: list[np.ndarray]) -> list[np.ndarray]:
                 shift = out[p][pp.origin_rows[top]] - out[c][child.origin_rows[top]]
             out[c] += shift
     return out
+
+
+def _fit(parent: PartPoints, up: np.ndarray, child: PartPoints, own: np.ndarray, slot: Slot) -> None:
+    """Give sliding ``child`` (its displacements ``own``, changed in place) the affine map along the slot's
+    direction that takes ``slot``'s rest walls to where ``parent``'s displacements ``up`` move them, in
+    place of the affine part of ``own``'s component along it (an affine function of the rest position,
+    least squares over the child's piece vertices, the points collision work reads too: its shear,
+    which would tilt it in the slot, goes with it); the parent's anchor row of the child moves so that
+    :func:`attach` then places the child where that map takes it, its own non-affine part kept.
+    Linear in the displacements."""
+    u, lower, upper = slot.direction, list(slot.lower), list(slot.upper)
+    top = child.part.top
+    anchor = parent.points[parent.anchor_rows[top]]
+    low, high = parent.points[lower].mean(axis=0) @ u, parent.points[upper].mean(axis=0) @ u
+    moved_low = up[lower].mean(axis=0) @ u
+    rate = (up[upper].mean(axis=0) @ u - moved_low) / (high - low)
+    offsets = child.points - anchor
+    rows = np.concatenate([np.arange(r.start, r.stop) for r in child.piece_rows.values()])
+    design = np.column_stack([np.ones(len(rows)), offsets[rows]])
+    shift, *slope = np.linalg.lstsq(design, own[rows] @ u, rcond=None)[0]
+    own += np.outer(rate * (offsets @ u) - shift - offsets @ np.array(slope), u)
+    row = parent.anchor_rows[top]
+    wall = moved_low + rate * (anchor @ u - low)  # where the slot's map takes the anchor
+    up[row] += u * (wall + own[child.anchor_rows[top]] @ u - up[row] @ u)
 
 
 def compose(lay: Layout, displacements: list[np.ndarray], min_thickness: float = 2e-3,
@@ -554,7 +717,7 @@ def scaling_displacements(lay: Layout, factors: dict[str, np.ndarray]) -> list[n
             targets = [name] + [lay.parts[c].part.top for c in pp.part.children
                                 if lay.asset.parent_joint(lay.parts[c].part.top).parent == name]
             for t in targets:
-                for i in (pp.origin_rows[t], pp.anchor_rows.get(t)):
+                for i in (pp.origin_rows[t], pp.anchor_rows.get(t), *_wall_points(pp, t)):
                     if i is not None:
                         disp[i] = (pp.points[i] - centre) * scale
             for c in pp.part.children:
@@ -564,3 +727,10 @@ def scaling_displacements(lay: Layout, factors: dict[str, np.ndarray]) -> list[n
                     disp[ends] = (pp.points[ends] - centre) * scale
         out.append(disp)
     return out
+
+
+def _wall_points(pp: PartPoints, top: str) -> list[int]:
+    """The rows of ``pp``'s slot walls around child ``top`` that are points of their own (met by a ray),
+    not vertices of its pieces."""
+    pieces = {r for rows in pp.piece_rows.values() for r in range(rows.start, rows.stop)}
+    return [r for slot in pp.slots.get(top, ()) for r in (*slot.lower, *slot.upper) if r not in pieces]

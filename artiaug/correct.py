@@ -132,8 +132,8 @@ class CorrectConfig:
 class CollisionField:
     """A linear sample family restricted to the rows of a layout that collision work reads.
 
-    Every piece's vertices, every frame origin, axis point and anchor move exactly as ``displace`` moves
-    them; the visual rows stay at zero (:func:`~artiaug.compose.compose` with
+    Every piece's vertices, every frame origin, axis point, anchor and slot wall move exactly as
+    ``displace`` moves them; the visual rows stay at zero (:func:`~artiaug.compose.compose` with
     ``visuals=False`` does not read them, given every limited joint's limits). A
     trial θ then costs a product with a few hundred rows instead of the whole
     object's field.
@@ -154,7 +154,8 @@ class CollisionField:
         for pp in lay.parts:
             pieces = [np.arange(r.start, r.stop) for r in pp.piece_rows.values()]
             frames = [*pp.origin_rows.values(), *pp.anchor_rows.values(),
-                      *(r for ends in pp.axis_rows.values() for r in ends)]
+                      *(r for ends in pp.axis_rows.values() for r in ends),
+                      *(r for slots in pp.slots.values() for slot in slots for r in (*slot.lower, *slot.upper))]
             rows.append(np.unique(np.concatenate([*pieces, np.array(frames, dtype=np.int64)])))
         units = [displace(np.eye(params)[k]) for k in range(params)]
         responses = [np.stack([u[p][r] for u in units]) if params else np.zeros((0, len(r), 3))

@@ -99,14 +99,21 @@ def main() -> None:
     cli.add_argument("--work", type=Path, default=Path("work/bench-categories"))
     cli.add_argument("--per-shape", type=int, default=8)
     cli.add_argument("--shots", type=int, default=5)
-    cli.add_argument("--categories", default="", help="shared categories to run (default: every one that qualifies)")
+    cli.add_argument("--categories", default=None,
+                     help="shared categories to run, '' for none (default: every one that qualifies)")
     cli.add_argument("--demo", default=",".join(DEMO_CATEGORIES), help="demo categories to run")
     cli.add_argument("--timeout", type=float, default=1200.0, help="seconds one category may run")
+    cli.add_argument("--update", action="store_true",
+                     help="keep the other categories of an existing --out file (same per-shape and shots)")
     args = cli.parse_args()
-    shared = ([c for c in args.categories.split(",") if c] if args.categories
+    shared = ([c for c in args.categories.split(",") if c] if args.categories is not None
               else shared_categories(args.data, args.work))
     result: dict = {"benchmark": __doc__.splitlines()[0], "machine": machine(cpus=os.cpu_count()),
                     "per_shape": args.per_shape, "shots": args.shots, "categories": {}}
+    if args.update and args.out.is_file():
+        previous = json.loads(args.out.read_text())
+        if (previous.get("per_shape"), previous.get("shots")) == (args.per_shape, args.shots):
+            result["categories"] = previous["categories"]
     todo = [(c, args.data) for c in shared] + [(c, None) for c in args.demo.split(",") if c]
     for category, data in todo:
         key = category if data else f"{category} (demo)"

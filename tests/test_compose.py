@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from artiaug.compose import blend_weights, compose, hinge_turns, layout, piece_field, scaling_displacements
+from artiaug.compose import attach, blend_weights, compose, hinge_turns, layout, piece_field, scaling_displacements
 from artiaug.decompose.convex import link_mesh
 from artiaug.deform.cage import fit_cage
 from artiaug.demo import make_demo_asset
@@ -95,13 +95,32 @@ def test_child_parts_stay_attached_at_their_pivot(demo):
     np.testing.assert_allclose(_vertices(moved), _vertices(asset) + shifts[0], atol=1e-12)
 
 
-def test_a_sliding_part_follows_its_parent_where_it_sits_not_at_its_joint_origin(tmp_path):
-    """A drawer's joint origin lies at the cabinet's origin, far below the upper drawers, where a drawer's
-    own field extrapolates: a drawer that shrinks about its own centre inside an undeformed cabinet stays
-    centred where it was (attached at its anchor), and its frame moves with it, not by the extrapolation."""
+def _cabinet(tmp_path, walls: bool = True):
+    """A demo drawer cabinet and its layout, one convex piece per visual (each a box: shelves, sides,
+    drawer walls); without ``walls``, only the drawers have pieces (so nothing bounds them)."""
     rng = np.random.default_rng(4)
     asset = make_demo_asset("StorageFurniture", rng, write_texture(tmp_path / "t.png", rng))
-    lay = layout(asset, *_pieces(asset))
+    pieces, owner = one_piece_per_visual(asset)
+    if not walls:
+        drawers = {j.child for j in asset.joints if j.type == "prismatic"}
+        kept = [m for m, o in enumerate(owner) if o in drawers]
+        pieces, owner = [pieces[m] for m in kept], [owner[m] for m in kept]
+    return asset, layout(asset, pieces, owner)
+
+
+def _box(asset, link: str) -> np.ndarray:
+    """(2, 3) lower and upper corner of a link's visuals, metres."""
+    v = np.concatenate([visual.mesh.vertices for visual in asset.links[link].visuals])
+    return np.stack([v.min(0), v.max(0)])
+
+
+def test_a_sliding_part_follows_its_parent_where_it_sits_not_at_its_joint_origin(tmp_path):
+    """A drawer's joint origin lies at the cabinet's origin, far below the upper drawers, where a drawer's
+    own field extrapolates: a drawer that shrinks about its own centre inside an undeformed cabinet
+    (whose walls have no pieces, so no slot holds it) stays centred where it was (attached at its
+    anchor), and its frame moves with it, not by the extrapolation."""
+    asset, lay = _cabinet(tmp_path, walls=False)
+    assert not lay.parts[0].slots
     displacements = []
     for pp in lay.parts:
         if pp.part.top not in pp.anchor_rows:  # the cabinet itself: undeformed
@@ -115,10 +134,64 @@ def test_a_sliding_part_follows_its_parent_where_it_sits_not_at_its_joint_origin
     assert len(sliding) >= 2
     before, after = asset.link_transforms(), moved.link_transforms()
     for joint in sliding:
-        old, new = (np.concatenate([v.mesh.vertices for v in a.links[joint.child].visuals]) for a in (asset, moved))
-        np.testing.assert_allclose((new.min(0) + new.max(0)) / 2, (old.min(0) + old.max(0)) / 2, atol=1e-9)
+        old, new = _box(asset, joint.child), _box(moved, joint.child)
+        np.testing.assert_allclose(new.mean(0), old.mean(0), atol=1e-9)
         np.testing.assert_allclose(np.ptp(new, axis=0), 0.8 * np.ptp(old, axis=0), rtol=1e-9)
         np.testing.assert_allclose(after[joint.child][:3, 3], before[joint.child][:3, 3], atol=1e-9)
+
+
+def test_a_drawer_keeps_its_fit_in_a_slot_the_cabinet_squeezed_unevenly(tmp_path):
+    """The cabinet's field squeezes it unevenly in depth and height (x -> x - 0.2 x^2, z -> z - 0.3 z^2),
+    so its shelves, back and front edges move by other amounts than the field at each drawer's
+    centre. Each drawer (boxed in by its shelves, the sides and the back, open at the front), given a
+    shrink, a tilt and a wobble of its own, is mapped along its axis and across it as its slot is: its
+    gaps to the moved walls scale with the slot (no drawer sinks into a shelf), its front stays flush
+    with the cabinet's, it stands level, it keeps its wobble, and its frame moves with it."""
+    asset, lay = _cabinet(tmp_path)
+    cabinet = lay.parts[0]
+    squeeze = np.zeros_like(cabinet.points)
+    squeeze[:, 0] = -0.2 * cabinet.points[:, 0] ** 2
+    squeeze[:, 2] = -0.3 * cabinet.points[:, 2] ** 2
+    displacements = [squeeze]
+    for pp in lay.parts[1:]:
+        own = (pp.points - pp.points[pp.anchor_rows[pp.part.top]]) * -0.1
+        own[:, 2] += 1e-3 * np.sin(40 * pp.points[:, 0]) + 0.05 * pp.points[:, 0]  # a wobble, kept; a tilt
+        displacements.append(own)
+    moved, _ = compose(lay, displacements)
+    front = max(v.mesh.vertices[:, 0].max() for name in cabinet.part.links for v in asset.links[name].visuals)
+    new_front = max(v.mesh.vertices[:, 0].max() for name in cabinet.part.links for v in moved.links[name].visuals)
+    for joint in (j for j in asset.joints if j.type == "prismatic"):
+        c = lay.part_of(joint.child)
+        part = lay.parts[c]
+        rows = np.concatenate([np.arange(r.start, r.stop) for r in part.piece_rows.values()])
+        slots = {int(np.argmax(np.abs(s.direction))): s for s in cabinet.slots[joint.child]}
+        assert sorted(slots) == [0, 1, 2]  # its axis (x) and both directions across it
+        for axis, bend in ((0, 0.2), (2, 0.3)):
+            low, high = (cabinet.points[list(w), axis].mean() for w in (slots[axis].lower, slots[axis].upper))
+            new_low, new_high = low - bend * low**2, high - bend * high**2
+            rate = (new_high - new_low) / (high - low)
+            own = displacements[c][:, axis]
+            design = np.column_stack([np.ones(len(part.points)), part.points])
+            fit = np.linalg.lstsq(design[rows], own[rows], rcond=None)[0]
+            rest = own - design @ fit
+            expected = new_low + (part.points[:, axis] - low) * rate + rest
+            for k, visual in enumerate(moved.links[joint.child].visuals):
+                np.testing.assert_allclose(visual.mesh.vertices[:, axis],
+                                           expected[part.visual_rows[(joint.child, k)]], atol=1e-9)
+        low, high = (cabinet.points[list(w), 2].mean() for w in (slots[2].lower, slots[2].upper))
+        old, new = _box(asset, joint.child), _box(moved, joint.child)
+        assert low < old[0, 2] and old[1, 2] < high  # it sits inside its slot at rest, and still does
+        assert low - 0.3 * low**2 < new[0, 2] and new[1, 2] < high - 0.3 * high**2
+        bottom = np.concatenate([v.mesh.vertices for v in moved.links[joint.child].visuals])
+        back, ahead = bottom[bottom[:, 0] < bottom[:, 0].mean()], bottom[bottom[:, 0] > bottom[:, 0].mean()]
+        assert abs(back[:, 2].min() - ahead[:, 2].min()) < 3e-3  # level: the tilt (2 cm over its depth) is gone
+        panel = [v.mesh.vertices[:, 0].max() for v in asset.links[joint.child].visuals if v.name == "drawer_front"]
+        moved_panel = [v.mesh.vertices[:, 0].max() for v in moved.links[joint.child].visuals
+                       if v.name == "drawer_front"]
+        assert panel[0] == pytest.approx(front) and moved_panel[0] == pytest.approx(new_front, abs=1e-9)
+        carried = attach(lay, displacements)[c][part.anchor_rows[joint.child]]
+        np.testing.assert_allclose(moved.link_transforms()[joint.child][:3, 3],
+                                   lay.frames[joint.child][:3, 3] + carried, atol=1e-9)
 
 
 def test_scaling_moves_joints_and_scales_prismatic_travel(demo):
