@@ -229,7 +229,8 @@ def decompose(
     flagged = [t for t in summary.transfers if t.flagged]
     for t in flagged:
         console.print(f"[yellow]flagged[/] {t.reference} -> {t.other}: pieces {t.flagged} have "
-                      f"{'empty' if t.empty else 'tiny'} counterparts (topped up to {config.min_points} points)",
+                      f"{'empty' if t.empty else 'tiny'} counterparts (under {config.min_points} points: "
+                      f"nothing of their kind there): left out of training, moved with the pieces around them",
                       highlight=False)
     agreement = summary.agreement()
     misses = ", ".join(f"{mine} as {theirs} {n}" for (mine, theirs), n in summary.disagreements().most_common(3))
@@ -466,15 +467,16 @@ def sync(
 
     work = _work(work, category)
     members = _members(work)
-    config = load_settings(ingest_stage.read_ingest(work).category, settings).sync
+    resolved = load_settings(ingest_stage.read_ingest(work).category, settings)
     with _progress("sync", len(members)) as step:
-        records = run(work, members, config, seed=seed, device=device, progress=step)
+        records = run(work, members, resolved.sync, seed=seed, blend=resolved.blend, device=device, progress=step)
     table = Table(title=f"synchronized {len(records)} references")
-    for col in ("reference", "pieces", "code size", "rounds", "converged", "residual mean / max (m)"):
+    for col in ("reference", "pieces", "code size", "rounds", "converged", "residual mean / max (m)",
+                "absent pieces / carried"):
         table.add_column(col)
     for r in records:
         table.add_row(r.reference, str(r.pieces), str(r.code_dim), str(r.rounds), "yes" if r.converged else "no",
-                      f"{r.residual_mean:.2e} / {r.residual_max:.2e}")
+                      f"{r.residual_mean:.2e} / {r.residual_max:.2e}", f"{r.absent} / {len(r.carried)}")
     console.print(table)
     console.print(f"wrote {work / SYNC_FILE}")
 

@@ -26,6 +26,7 @@ metres.
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -661,18 +662,20 @@ def hinge_share(lay: Layout, child: int, radius: float) -> np.ndarray:
 
 
 def piece_field(lay: Layout, cages: np.ndarray, faces: np.ndarray, blend: float = 0.03, hinge: float = 0.0,
-                chunk: int = 4096) -> PieceField:
+                chunk: int = 4096, carried: Collection[int] = ()) -> PieceField:
     """The :class:`PieceField` of ``lay`` for piece ``cages`` (M, 42, 3) metres with cage ``faces``.
 
     The blend width is ``blend`` times each part's bounding-box diagonal. With ``hinge`` > 0,
     the points of each revolute child near its axis and its parent follow the parent's field
-    (:func:`hinge_share`, radius ``hinge`` times the object's diagonal).
+    (:func:`hinge_share`, radius ``hinge`` times the object's diagonal). The ``carried`` pieces
+    (a button no other shot has) lead no point: theirs follow the part's other pieces, the one they
+    sit on first, unless the part has no other.
     """
     columns = cages.shape[1] * len(lay.pieces)
     radius = hinge * lay.asset.bbox_diagonal()
     operators, hinges = [], []
     for c, pp in enumerate(lay.parts):
-        ids = sorted(pp.piece_rows)
+        ids = [m for m in sorted(pp.piece_rows) if m not in carried] or sorted(pp.piece_rows)
         if not ids:
             operators.append(sparse.csr_matrix((len(pp.points), columns)))
             continue
@@ -682,7 +685,8 @@ def piece_field(lay: Layout, cages: np.ndarray, faces: np.ndarray, blend: float 
         if share.any():
             parent = parent_part(lay, c)
             assert parent is not None  # a share needs a parent (see hinge_share)
-            up = sorted(lay.parts[parent].piece_rows)
+            up = [m for m in sorted(lay.parts[parent].piece_rows) if m not in carried] or sorted(
+                lay.parts[parent].piece_rows)
             rows = lay.parts[parent].points
             up_span = rows.max(axis=0) - rows.min(axis=0)
             up_weights = blend_weights(pp.points, [lay.pieces[m] for m in up], blend * float(np.linalg.norm(up_span)))

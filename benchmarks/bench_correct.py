@@ -123,7 +123,7 @@ def main() -> None:
         ingested = ingest(data, category, work / "work")
         shots, _ = split(ingested, settings.shots)
         fit_shots(work / "work", ingested, shots, settings, "cpu")
-        sync(work / "work", shots, settings.sync, seed=settings.seed, device="cpu")
+        sync(work / "work", shots, settings.sync, seed=settings.seed, blend=settings.blend, device="cpu")
         prepared = time.perf_counter() - start
         folders = ingested.folders
         entry: dict = {"settings_file": settings.source, "data": "demo" if category in demo else "shared",

@@ -58,7 +58,7 @@ def main() -> None:
     ingested = ingest(args.data, args.category, work)
     shots, _ = split(ingested, settings.shots)
     fit_shots(work, ingested, shots, settings, "cpu")
-    sync(work, shots, settings.sync, seed=settings.seed, device="cpu")
+    sync(work, shots, settings.sync, seed=settings.seed, blend=settings.blend, device="cpu")
     folders = ingested.folders
     agree, short = [], []
     shortfall = []

@@ -248,7 +248,9 @@ def test_correct_repairs_what_sampling_without_correction_rejected(augmented, tm
 def test_a_piece_one_object_models_inside_another_part_runs_through_every_stage(tmp_path: Path, monkeypatch):
     """One object carries a piece buried inside its fixed blade (a screw modelled inside the blade): no
     outer surface sample lies on it, and the other objects have nothing of its kind. Decompose still
-    gives it a counterpart in every other object, and every later stage runs."""
+    gives it a counterpart in every other object, and every later stage runs; fine-tuning leaves the
+    screw out, and in every sample it is carried by the field of the blade around it: it stays inside
+    the blade however the blade was deformed, as it does in the reference."""
     from artiaug.decompose.correspond import own_piece
     from artiaug.io.pieces import read_correspondence
     from artiaug.simready import convex_hull
@@ -271,6 +273,7 @@ def test_a_piece_one_object_models_inside_another_part_runs_through_every_stage(
             item.pieces.append(screw)
             item.piece_link = np.append(item.piece_link, item.piece_link[host])
             buried[asset.object_id] = len(item.pieces) - 1
+            buried["host"] = host
         return item
 
     monkeypatch.setattr(decompose, "_object_pieces", with_a_screw)
@@ -286,6 +289,44 @@ def test_a_piece_one_object_models_inside_another_part_runs_through_every_stage(
         assert all(len(i) >= 16 for i in corr.indices)  # yet no counterpart is empty
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert any(s["passed"] for s in report["samples"] if s["reference"] == "scissors_000")
+
+    from artiaug.compose import blend_weights, compose
+    from artiaug.decompose.convex import plane_equations, signed_distance_bound
+    from artiaug.deform.mvc import mean_value_coordinates
+    from artiaug.stages.sample import reference_state
+    from artiaug.stages.train import category_pairs
+
+    screw, host = buried["scissors_000"], buried["host"]
+    synced = json.loads((tmp_path / "work" / "sync.json").read_text())["references"]
+    record = next(r for r in synced if r["reference"] == "scissors_000")
+    assert screw in record["carried"] and record["absent"] >= len(pairs)
+    learned = category_pairs(tmp_path / "work")
+    assert learned and not [q for q in learned if q.reference == "scissors_000" and q.piece == screw]  # nor trained
+    settings = load_settings("Scissors", tmp_path / "tiny.toml")
+    state = reference_state(tmp_path / "work", "scissors_000", tmp_path / "work" / "demo-data" / "scissors_000",
+                            "synchronized", settings)
+    rng = np.random.default_rng(0)
+    inside = signed_distance_bound(state.lay.pieces[screw].vertices, plane_equations(state.lay.pieces[host]))
+    assert inside.max() < 0  # at rest
+    reference = state.gen.reference
+    part = state.lay.parts[state.lay.part_of(state.lay.piece_link[screw])]
+    rows = part.piece_rows[screw]
+    others = [m for m in sorted(part.piece_rows) if m != screw]  # the blade's pieces around the screw
+    span = float(np.linalg.norm(np.ptp(part.points, axis=0)))
+    weights = blend_weights(part.points[rows], [state.lay.pieces[m] for m in others], settings.blend * span)
+    assert weights[:, others.index(host)].min() > 0.2  # the piece it sits in leads, with those it overlaps
+    coordinates = [mean_value_coordinates(part.points[rows], reference.cages_metres()[m], reference.faces)
+                   for m in others]
+    for _ in range(4):
+        drawn = state.gen.draw(rng)
+        moved = compose(state.lay, drawn.displacements, state.thickness)[1]
+        assert signed_distance_bound(moved[screw].vertices, plane_equations(moved[host])).max() < 0
+        coefficients = np.einsum("mkd,d->mk", reference.maps, drawn.params)
+        offsets = reference.offsets(coefficients)
+        blade = sum(w[:, None] * (phi @ offsets[m])  # the blade's field where the screw sits
+                    for w, phi, m in zip(weights.T, coordinates, others, strict=True))
+        assert np.abs(blade).max() > 1e-4  # it moves where the screw sits, and the screw with it
+        np.testing.assert_allclose(drawn.displacements[state.lay.parts.index(part)][rows], blade, atol=1e-9)
 
 
 def test_a_link_cluttered_with_small_parts_in_one_object_only_runs_through_every_stage(tmp_path: Path):

@@ -153,6 +153,13 @@ class PairCorrespondence:
     transforms: np.ndarray
     poses: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
+    def matched(self, min_points: int) -> np.ndarray:
+        """(M,) bool: the pieces with a counterpart of their own kind, at least ``min_points`` of the other
+        object's samples nearest to them; the others' counterparts were topped up with samples of other
+        pieces (the other object has nothing of theirs: a button it lacks, a knob it models inside its
+        casing), so they are no shape to fit."""
+        return self.primary >= min_points
+
     def counterpart(self, samples: np.ndarray, m: int) -> np.ndarray:
         """(n_m, 3) the counterpart of piece ``m`` among ``other``'s ``samples``, in the reference's handedness."""
         t = self.transforms[m]

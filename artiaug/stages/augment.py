@@ -166,7 +166,8 @@ def prepare(data: Path | None, category: str, out: Path, settings: Settings, *, 
     write_json(out / SETTINGS_FILE, {"fingerprint": fingerprint, **resolved})
     times.update(fit_shots(work, ingested, shots, settings, device, stages, epochs))
     t = time.perf_counter()
-    sync(work, shots, settings.sync, seed=settings.seed, device=device, progress=stages("sync", len(shots)))
+    sync(work, shots, settings.sync, seed=settings.seed, blend=settings.blend, device=device,
+         progress=stages("sync", len(shots)))
     times["sync"] = time.perf_counter() - t
     folders = ingested.folders
     return Prepared(category, Path(data), demo, work, out, shots, held_out, {s: folders[s] for s in shots}, times)

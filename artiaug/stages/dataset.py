@@ -124,7 +124,7 @@ def dataset(data: Path | None, categories: list[str], out: Path, settings: dict[
     def made(run: SampleRun, record: SampleRecord) -> None:
         workers[record.worker] = max(workers.get(record.worker, 0.0), record.peak_mb)
         sampled[1] = time.perf_counter()
-        category = next(c for c, (_, r, _) in runs.items() if r is run)
+        category = run.settings.category
         tally = counts(category, run.records())
         report = reports[category]
         report.attempted, report.accepted, report.reasons = tally.attempted, tally.passed, tally.reasons

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import multiprocessing
 import os
 import time
 from collections import Counter
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -53,6 +52,7 @@ from artiaug.io.workfolder import (
 )
 from artiaug.simready import Hull
 from artiaug.stages import Progress, seeded_rng
+from artiaug.stages.engine import Pool
 from artiaug.stages.ingest import read_ingest
 from artiaug.transforms import apply, invert
 
@@ -119,17 +119,15 @@ def link_pieces(assets: list[Asset], config: DecomposeConfig, jobs: int | None =
         for item in todo:
             finish(item, *_run_coacd(item[4], config, item[2]))
     elif todo:
-        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn"))
+        pool = Pool(jobs)
         try:
             futures = {pool.submit(_run_coacd, item[4], config, item[2]): item for item in todo}
             for future in as_completed(futures):
                 finish(futures[future], *future.result())
         except BaseException:  # an interrupt or a failed link: stop now, not after the queued links
-            pool.shutdown(wait=False, cancel_futures=True)
-            for worker in multiprocessing.active_children():
-                worker.terminate()
+            pool.close(abort=True)
             raise
-        pool.shutdown()
+        pool.close()
     order = {(a.object_id, name): (i, k) for i, a in enumerate(assets) for k, name in enumerate(a.links)}
     return sorted(done, key=lambda lp: order[(lp.object_id, lp.link)])
 

@@ -153,7 +153,8 @@ def evaluate(data: Path, category: str, out: Path, settings: Settings, *, work: 
                                                len(shots), None))
         run = replace(settings, seed=seed)
         if any(m in methods for m in ("independent", "ours")):
-            sync(work, shots, run.sync, seed=seed, device=device, progress=stages(f"sync {seed}", len(shots)))
+            sync(work, shots, run.sync, seed=seed, blend=run.blend, device=device,
+                 progress=stages(f"sync {seed}", len(shots)))
         for method in methods:
             if method == "shots":
                 continue

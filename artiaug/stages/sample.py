@@ -159,7 +159,8 @@ class Generator:
         if mode == "scaling":
             return cls(None, lay, None, mode, checked=checked)
         assert reference is not None
-        field_ = piece_field(lay, reference.cages_metres(), reference.faces, settings.blend, settings.hinge)
+        field_ = piece_field(lay, reference.cages_metres(), reference.faces, settings.blend, settings.hinge,
+                             carried=reference.carried())
         gen = cls(reference, lay, field_, mode, checked=checked)
         if mode == "independent":
             metric = reference.metric_bases()

@@ -17,8 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from artiaug.asset import Asset
+from artiaug.compose import blend_weights
 from artiaug.decompose.correspond import too_few
-from artiaug.deform.fit import fit_coefficients, prepare_piece
+from artiaug.deform.fit import PreparedPiece, fit_coefficients, prepare_piece
+from artiaug.deform.mvc import mean_value_coordinates
 from artiaug.deform.network import load_checkpoint, select_device
 from artiaug.deform.train import predict_bases
 from artiaug.errors import ArtiaugError
@@ -35,6 +37,7 @@ from artiaug.io.workfolder import (
     read_record,
     write_json,
 )
+from artiaug.simready import Hull
 from artiaug.stages import Progress, seeded_rng
 from artiaug.stages.decompose import read_decompose
 from artiaug.stages.ingest import read_ingest
@@ -51,8 +54,13 @@ class Reference:
         bases: (M, K, 42, 3) bases of every piece, in each piece's normalised frame.
         cages: (M, 42, 3) cage vertices, normalised; ``faces`` (80, 3) the cage faces.
         centres: (M, 3) and ``scales`` (M,): each piece's frame (metres).
-        y: (n, M, K) coefficients deforming each piece onto its counterpart in each member
-            (zero for the reference itself).
+        y: (n, M, K) coefficients deforming each piece onto its counterpart in each member (zero for
+            the reference itself); where the member has nothing of the piece's kind, those that move
+            it with the pieces around it (:func:`carried_target`).
+        present: (n, M) bool, whether the member has a counterpart of the piece's kind
+            (:meth:`~artiaug.io.pieces.PairCorrespondence.matched`; always for the reference); a
+            piece present in the reference alone is carried by the field of the pieces around it
+            (:meth:`carried`).
         maps: (M, K, D) S_m; ``codes`` (n, D) the whitened global codes.
         model: the Gaussian mixture over ``codes``.
         joints: the reference's revolute joints; ``limits`` (n, J, 2) the matching joint's
@@ -75,6 +83,19 @@ class Reference:
     joints: list[str] = field(default_factory=list)
     limits: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2)))
     limit_map: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 2)))
+    present: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.present is None:  # every member has every piece
+            self.present = np.ones(self.y.shape[:2], bool)
+
+    def carried(self) -> list[int]:
+        """The pieces no member but the reference has anything of (a button the other shots lack): every
+        member only says they ride on the pieces around them, so in a sample their points follow the
+        field of those pieces instead of their own (see :func:`~artiaug.compose.piece_field`)."""
+        assert self.present is not None  # filled in on construction
+        others = np.array([m != self.object_id for m in self.members])
+        return [int(m) for m in np.flatnonzero(~self.present[others].any(axis=0))] if others.any() else []
 
     def joint_limits(self, code: np.ndarray) -> dict[str, tuple[float, float]]:
         """Revolute limits for a (D,) code: the centre and width of each range kept within
@@ -136,21 +157,27 @@ def write_reference(work: Path, ref: Reference) -> Path:
     save_npz(path, members=np.array(ref.members, dtype=str), bases=ref.bases, cages=ref.cages, faces=ref.faces,
           centres=ref.centres, scales=ref.scales, y=ref.y, maps=ref.maps, codes=ref.codes,
           gmm_weights=ref.model.weights, gmm_means=ref.model.means, gmm_covariances=ref.model.covariances,
-          joints=np.array(ref.joints, dtype=str), limits=ref.limits, limit_map=ref.limit_map)
+          joints=np.array(ref.joints, dtype=str), limits=ref.limits, limit_map=ref.limit_map,
+          present=ref.present)
     return path
 
 
 def read_reference(work: Path, object_id: str) -> Reference:
-    d = load_npz(Path(work) / SYNC_DIR / f"{object_id}.npz", "sync")
+    path = Path(work) / SYNC_DIR / f"{object_id}.npz"
+    d = load_npz(path, "sync")
+    if "present" not in d:
+        raise ArtiaugError("synchronized by an earlier version of artiaug", path=path, fix="rerun 'artiaug sync'")
     return Reference(object_id, [str(m) for m in d["members"]], d["bases"], d["cages"], d["faces"], d["centres"],
                      d["scales"], d["y"], d["maps"], d["codes"],
                      CodeModel(d["gmm_weights"], d["gmm_means"], d["gmm_covariances"]),
-                     [str(j) for j in d["joints"]], d["limits"], d["limit_map"])
+                     [str(j) for j in d["joints"]], d["limits"], d["limit_map"], d["present"].astype(bool))
 
 
 @dataclass
 class SyncRecord:
-    """One reference's synchronization: pieces, code size, rounds, energy and residuals (metres)."""
+    """One reference's synchronization: pieces, code size, rounds, energy and residuals (metres), the
+    (member, piece) pairs where the member has nothing of the piece's kind (``absent``: the piece moves
+    with the pieces around it there), and the pieces no other member has (``carried``)."""
 
     reference: str
     pieces: int
@@ -161,6 +188,8 @@ class SyncRecord:
     residual_mean: float
     residual_max: float
     fit_seconds: float
+    absent: int = 0
+    carried: list[int] = field(default_factory=list)
 
 
 @dataclass
@@ -222,8 +251,38 @@ def member_limits(assets: dict[str, Asset], group: Group, ref: str, members: lis
     return [j.name for j in joints], limits
 
 
+SYNC_VERSION = 2
+"""Bumped when synchronization changes what it fits (2: where a member has nothing of a piece's kind, the
+piece's coefficients towards it are those that move it with the pieces around it)."""
+
+
+def carried_target(m: int, prepared: list[PreparedPiece], bases: np.ndarray, y: np.ndarray, present: np.ndarray,
+                   hulls: list[Hull], piece_link: np.ndarray, blend: float) -> np.ndarray | None:
+    """(N, 3) piece ``m``'s samples, normalised, moved as the field of the pieces around it moves them in a
+    member that has nothing of its kind: the other pieces of its link that the member has (``present``
+    (M,), their coefficients ``y`` (M, K) towards it, ``bases`` (M, K, 42, 3)), blended as sampling
+    blends them (width ``blend`` x the link's diagonal), so the piece is carried by the one it sits
+    on, as a button another object lacks; None where its link has no such piece."""
+    hosts = [j for j in range(len(prepared)) if j != m and present[j] and piece_link[j] == piece_link[m]]
+    if not hosts:
+        return None
+    frame = prepared[m].frame
+    points = frame.to_metres(prepared[m].points)
+    link = np.concatenate([h.vertices for h, k in zip(hulls, piece_link, strict=True) if k == piece_link[m]])
+    weights = blend_weights(points, [hulls[j] for j in hosts], blend * float(np.linalg.norm(np.ptp(link, axis=0))))
+    moved = points.copy()
+    for w, j in zip(weights.T, hosts, strict=True):
+        rows = np.flatnonzero(w > 0)
+        if len(rows):
+            cage = prepared[j].frame.to_metres(prepared[j].cage)
+            offsets = np.einsum("k,kvd->vd", y[j], bases[j]) * prepared[j].frame.scale
+            moved[rows] += w[rows, None] * (mean_value_coordinates(points[rows], cage, prepared[j].faces) @ offsets)
+    return frame.to_unit(moved)
+
+
 def sync(work: Path, members: list[str], config: SyncConfig | None = None, *, weights: Path | None = None,
-         seed: int = 0, device: str = "auto", progress: Progress | None = None) -> list[SyncRecord]:
+         seed: int = 0, blend: float = 0.1, device: str = "auto", progress: Progress | None = None
+         ) -> list[SyncRecord]:
     """Synchronize every member of a training split as a reference; write ``sync/`` and ``sync.json``.
 
     Reads the work folder's pieces and correspondences and the fine-tuned bases
@@ -236,8 +295,10 @@ def sync(work: Path, members: list[str], config: SyncConfig | None = None, *, we
     weights = Path(weights) if weights else work / MODEL_FILE
     if not weights.is_file():
         raise ArtiaugError("no fine-tuned bases", path=weights, fix="run 'artiaug train' first")
-    decomposed = read_decompose(work).fingerprint
-    fingerprint = digest(sorted(members), asdict(config), seed, file_digest(weights), decomposed)
+    record = read_decompose(work)
+    decomposed, least = record.fingerprint, int(record.config["min_points"])
+    fingerprint = digest(sorted(members), asdict(config), seed, blend, file_digest(weights), decomposed,
+                         SYNC_VERSION)
     path = work / SYNC_FILE
     previous = current(path, fingerprint, [work / SYNC_DIR / f"{m}.npz" for m in members])
     if previous is not None:
@@ -262,6 +323,8 @@ def sync(work: Path, members: list[str], config: SyncConfig | None = None, *, we
         bases = predict_bases(network, prepared, dev)
         k = network.config.bases
         y = np.zeros((len(members), len(prepared), k))
+        present = np.zeros((len(members), len(prepared)), bool)
+        present[members.index(ref)] = True
         mirrors: dict[str, dict[str, np.ndarray]] = {}
         poses: dict[str, dict[str, float]] = {}
         for i, other in enumerate(members):
@@ -272,12 +335,22 @@ def sync(work: Path, members: list[str], config: SyncConfig | None = None, *, we
                               for j, m in enumerate(corr.pieces)}
             poses[other] = {items[ref].links[int(items[ref].piece_link[m])]: float(corr.poses[j])
                             for j, m in enumerate(corr.pieces)}
+            matched = corr.matched(least)
             for j, m in enumerate(corr.pieces):
-                target = prepared[m].frame.to_unit(corr.counterpart(items[other].samples, j))
-                if too_few(target, ref, other, int(m), "left undeformed towards it"):
+                if not matched[j]:  # nothing of its kind in this member: it moves with its neighbours there
                     continue
+                target = prepared[m].frame.to_unit(corr.counterpart(items[other].samples, j))
+                if too_few(target, ref, other, int(m), "moved with the pieces around it towards it"):
+                    continue
+                present[i, m] = True
                 y[i, m] = fit_coefficients(prepared[m], bases[m], target, config.fit_rounds, config.fit_ridge,
                                             points=2048)
+            for m in np.flatnonzero(~present[i]):
+                target = carried_target(int(m), prepared, bases, y[i], present[i], items[ref].pieces,
+                                        items[ref].piece_link, blend)
+                if target is not None:
+                    y[i, m] = fit_coefficients(prepared[m], bases[m], target, config.fit_rounds, config.fit_ridge,
+                                                points=2048)
         joints, limits = member_limits(assets, group, ref, members, mirrors, poses)
         fit_seconds = time.perf_counter() - start
         scales = np.array([p.frame.scale for p in prepared])
@@ -286,10 +359,11 @@ def sync(work: Path, members: list[str], config: SyncConfig | None = None, *, we
         reference = Reference(ref, list(members), bases, np.stack([p.cage for p in prepared]), prepared[0].faces,
                               np.stack([p.frame.centre for p in prepared]), scales, y, result.maps, result.codes,
                               fit_code_model(result.codes, config, seed), joints, limits,
-                              limit_map.reshape(result.codes.shape[1], len(joints), 2))
+                              limit_map.reshape(result.codes.shape[1], len(joints), 2), present)
         write_reference(work, reference)
         records.append(SyncRecord(ref, len(prepared), result.codes.shape[1], len(result.energy), result.converged,
                                   result.energy[-1] if result.energy else 0.0, float(result.residual.mean()),
-                                  float(result.residual.max()), fit_seconds))
+                                  float(result.residual.max()), fit_seconds, int((~present).sum()),
+                                  reference.carried()))
     write_json(path, SyncSummary(fingerprint, members, asdict(config), seed, str(weights), records))
     return records

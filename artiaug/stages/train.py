@@ -70,7 +70,8 @@ class CategoryPair:
 
 
 def category_pairs(work: Path, members: list[str] | None = None) -> list[CategoryPair]:
-    """Every (reference piece, counterpart points) of a decomposed work folder.
+    """Every (reference piece, counterpart points) of a decomposed work folder, but the pieces the other
+    object has nothing of (:meth:`~artiaug.io.pieces.PairCorrespondence.matched`).
 
     ``members`` restricts both ends of each pair to those objects (a training split).
     """
@@ -78,7 +79,9 @@ def category_pairs(work: Path, members: list[str] | None = None) -> list[Categor
     chosen = set(members) if members is not None else None
     items: dict[str, object] = {}
     pairs: list[CategoryPair] = []
-    for t in read_decompose(work).transfers:
+    decomposed = read_decompose(work)
+    least = int(decomposed.config["min_points"])
+    for t in decomposed.transfers:
         ref, other = t.reference, t.other
         if chosen is not None and not (ref in chosen and other in chosen):
             continue
@@ -87,7 +90,10 @@ def category_pairs(work: Path, members: list[str] | None = None) -> list[Categor
                 items[key] = read_object_pieces(work, key)
         corr = read_correspondence(work, ref, other)
         samples = items[other].samples
+        matched = corr.matched(least)
         for m, piece_index in enumerate(corr.pieces):
+            if not matched[m]:  # nothing of its kind there: no shape to learn
+                continue
             target = corr.counterpart(samples, m)
             if too_few(target, ref, other, int(piece_index), "left out of training"):
                 continue
@@ -234,6 +240,10 @@ def fine_tune(work: Path, *, weights: Path | None = None, members: list[str] | N
     return record
 
 
+TRAIN_VERSION = 2
+"""Bumped when fine-tuning changes what it learns from (2: the pieces an object has nothing of left out)."""
+
+
 def train_shots(work: Path, shots: list[str], settings: Settings, device: str = "auto",
                 progress: EpochProgress | None = None) -> dict | None:
     """Fine-tune the shipped bases on the shots unless ``bases.pt`` already is that (the work folder's
@@ -241,7 +251,7 @@ def train_shots(work: Path, shots: list[str], settings: Settings, device: str = 
     ``[train]`` settings and the seed); the record, or ``None``."""
 
     decomposed = read_decompose(work).fingerprint
-    fingerprint = digest(shots, decomposed, asdict(settings.train), settings.seed)
+    fingerprint = digest(shots, decomposed, asdict(settings.train), settings.seed, TRAIN_VERSION)
     if current(work / TRAIN_FILE, fingerprint, [work / MODEL_FILE]) is not None:
         return None
     config = replace(FINE_TUNE, epochs=settings.train.epochs, lr=settings.train.lr, seed=settings.seed,
