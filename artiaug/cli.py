@@ -517,6 +517,9 @@ def sample(
     """Draw codes, deform every reference, export and validate each sample, correct those whose parts pass
     through each other, and draw again for rejected ones up to the attempt cap (failures go to rejected/)."""
     # deferred: it loads torch (seconds), which --help and the light commands do without
+    from dataclasses import replace
+
+    from artiaug.stages.sample import read_report, write_report
     from artiaug.stages.sample import sample as run
     from artiaug.stages.sync import read_sync
 
@@ -529,10 +532,10 @@ def sample(
     out = out or Path("out") / ingested.category
     with _progress("sample", len(members) * resolved.per_shape) as step:
         records = run(work, {m: folders[m] for m in members}, out, resolved, mode, progress=step)
-    report = read_json(out / REPORT_FILE)
-    write_json(out / REPORT_FILE, {"settings": resolved, **report})
+    report = read_report(out)
+    write_report(out, replace(report, settings=resolved.as_dict()))
     _sample_table(f"{sum(r.passed for r in records)} samples accepted of {len(records)} attempts", records)
-    _skipped(report.get("skipped", {}))
+    _skipped(report.skipped)
     console.print(f"wrote {out / REPORT_FILE}")
 
 
@@ -562,16 +565,17 @@ def correct(
     its seed and moved, in its own code space, until its parts stop passing through each other."""
     # deferred: it loads torch (seconds), which --help and the light commands do without
     from artiaug.stages.correct import correct_samples
+    from artiaug.stages.sample import read_report
 
     work = _work(work, category)
     ingested = ingest_stage.read_ingest(work)
-    report = read_json(out / REPORT_FILE) if (out / REPORT_FILE).is_file() else {}
-    run = read_json(out / SETTINGS_FILE)["settings"] if (out / SETTINGS_FILE).is_file() else report.get(
-        "settings", {})  # augment's resolved settings, or sample's
+    report = read_report(out)
+    run = read_json(out / SETTINGS_FILE)["settings"] if (out / SETTINGS_FILE).is_file() else (
+        report.settings or {})  # augment's resolved settings, or sample's
     resolved = _with_correction(load_settings(ingested.category, settings, seed=run.get("seed"),
                                               per_shape=run.get("per_shape")), True)
     folders = ingested.folders
-    todo = sum(not r["passed"] for r in report.get("samples", []))
+    todo = sum(not r.passed for r in report.samples)
     with _progress("correct", todo) as step:
         records = correct_samples(work, folders, out, resolved, mode, progress=step)
     _sample_table(f"{sum(r.passed for r in records)} samples accepted of {len(records)} attempts", records)
@@ -604,7 +608,7 @@ def augment(
     animations, the dataset card (README.md) and the report."""
     # deferred: it loads torch (seconds), which --help and the light commands do without
     from artiaug.stages.augment import augment as run
-    from artiaug.stages.sample import SampleRecord
+    from artiaug.stages.sample import read_report
 
     resolved = _with_correction(load_settings(category, settings, shots=shots, per_shape=per_shape, seed=seed,
                                               mjcf=_mjcf(formats), animations=None if animations else 0), correct)
@@ -626,7 +630,7 @@ def augment(
     for stage, seconds in summary.stage_seconds.items():
         table.add_row(stage, f"{seconds:.1f}")
     console.print(table)
-    records = [SampleRecord(**r) for r in read_json(out / REPORT_FILE)["samples"]]
+    records = read_report(out).samples
     _sample_table(f"{category}: {summary.passed} samples accepted of {summary.attempted} attempts "
                   f"({summary.first_try} first try, {summary.corrected} corrected, {summary.trimmed} trimmed)",
                   records)

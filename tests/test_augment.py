@@ -56,6 +56,25 @@ def augmented(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Pat
     return root, root / "out", root / "work", output
 
 
+def test_the_report_reads_back_typed_as_written_and_an_outdated_one_names_the_command(augmented, tmp_path: Path):
+    """``report.json`` reads into its typed record (every attempt a :class:`SampleRecord`, augment's
+    summary with it) and writes back the same file; one written with other fields is one error naming
+    the command that writes it."""
+    from artiaug.errors import ArtiaugError
+    from artiaug.stages.sample import SampleRecord, read_report, write_report
+
+    _, out, _, _ = augmented
+    report = read_report(out)
+    raw = json.loads((out / "report.json").read_text())
+    assert all(isinstance(r, SampleRecord) for r in report.samples) and len(report.samples) == len(raw["samples"])
+    assert report.summary == raw["summary"] and report.fingerprint == raw["fingerprint"] and report.settings is None
+    write_report(tmp_path, report)
+    assert (tmp_path / "report.json").read_text() == (out / "report.json").read_text()
+    (tmp_path / "report.json").write_text(json.dumps({"samples": raw["samples"]}))  # no fingerprint
+    with pytest.raises(ArtiaugError, match="artiaug sample"):
+        read_report(tmp_path)
+
+
 def test_augment_writes_validated_textured_samples(augmented):
     _, out, _, output = augmented
     report = json.loads((out / "report.json").read_text())

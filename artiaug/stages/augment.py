@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 import shutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from functools import partial
 from pathlib import Path
 
@@ -16,13 +16,11 @@ from artiaug.io.paths import keep_apart
 from artiaug.io.workfolder import (
     ANIMATION_DIR,
     CARD_FILE,
-    REPORT_FILE,
     SETTINGS_FILE,
     SHEET_DIR,
     atomic_file,
     current,
     digest,
-    read_json,
     write_json,
 )
 from artiaug.render import RenderError, animation, contact_sheet, framing, render, write_animation, write_png
@@ -30,7 +28,7 @@ from artiaug.settings import Settings
 from artiaug.stages import Stages, quiet
 from artiaug.stages.engine import Engine
 from artiaug.stages.ingest import default_work, demo_data, ingest, split
-from artiaug.stages.sample import SampleRecord, counts, reference_counts, sample
+from artiaug.stages.sample import SampleRecord, counts, read_report, reference_counts, sample, write_report
 from artiaug.stages.sync import sync
 from artiaug.stages.train import EpochProgress, fit_shots
 
@@ -177,8 +175,8 @@ def finish(prepared: Prepared, settings: Settings, records: list[SampleRecord]) 
     """After sampling: contact sheets, sweep animations, the dataset card and ``report.json`` (the
     sample report with the summary added)."""
     out, times = prepared.out, dict(prepared.times)
-    report = read_json(out / REPORT_FILE)
-    sampled = {r: f for r, f in prepared.references.items() if r not in report["skipped"]}
+    report = read_report(out)
+    sampled = {r: f for r, f in prepared.references.items() if r not in report.skipped}
     t = time.perf_counter()
     sheets = write_sheets(out, sampled, records, settings.sheet)
     times["contact sheets"] = time.perf_counter() - t
@@ -190,10 +188,10 @@ def finish(prepared: Prepared, settings: Settings, records: list[SampleRecord]) 
                              attempted=total.attempted, passed=total.passed, rejected=total.attempted - total.passed,
                              first_try=total.first_try, corrected=total.corrected, trimmed=total.trimmed,
                              reasons=total.reasons, stage_seconds=times, sheets=[str(p) for p in sheets],
-                             animations=[str(p) for p in animated], skipped=report["skipped"])
+                             animations=[str(p) for p in animated], skipped=report.skipped)
     card = dataset_card(card_facts(summary, records, settings, prepared.demo))
     atomic_file(out / CARD_FILE, lambda staged: staged.write_text(card, encoding="utf-8"))
-    write_json(out / REPORT_FILE, {"summary": summary, **report})
+    write_report(out, replace(report, summary=asdict(summary)))
     return summary
 
 

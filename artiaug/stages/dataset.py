@@ -32,7 +32,7 @@ from artiaug.io.workfolder import INDEX_FILE, REPORT_FILE, SETTINGS_FILE, atomic
 from artiaug.settings import Settings
 from artiaug.stages.augment import Prepared, finish, prepare
 from artiaug.stages.engine import Engine
-from artiaug.stages.sample import SampleRecord, SampleRun, Scheduler, counts, forget_states
+from artiaug.stages.sample import SampleRecord, SampleRun, Scheduler, counts, forget_states, read_report
 
 log = logging.getLogger(__name__)
 
@@ -202,8 +202,7 @@ def index_entries(out: Path, categories: list[str]) -> list[dict]:
         if not (folder / REPORT_FILE).is_file():
             continue
         settings = read_json(folder / SETTINGS_FILE)
-        for raw in read_json(folder / REPORT_FILE).get("samples", []):
-            record = SampleRecord(**raw)
+        for record in read_report(folder).samples:
             asset = folder / record.name
             if not record.passed or not (asset / "mobility.urdf").is_file():
                 continue

@@ -42,6 +42,7 @@ from artiaug.io.workfolder import (
     current,
     digest,
     read_json,
+    read_record,
     write_json,
 )
 from artiaug.metrics import mean_distance
@@ -119,6 +120,43 @@ class SampleRecord:
     bbox: list[list[float]] = field(default_factory=list)
     worker: str = ""
     peak_mb: float = 0.0
+
+
+@dataclass
+class SampleReport:
+    """``report.json`` of an output folder: the sample run's ``fingerprint`` (see :class:`SampleRun`), the
+    record of every attempt, the references it could not sample (object id -> why), and, where the
+    command that ran it added them, the run's resolved settings (``artiaug sample``) and what
+    ``augment`` made of it (:class:`~artiaug.stages.augment.AugmentSummary` fields)."""
+
+    fingerprint: str
+    samples: list[SampleRecord]
+    skipped: dict[str, str] = field(default_factory=dict)
+    settings: dict[str, Any] | None = None
+    summary: dict[str, Any] | None = None
+
+    @classmethod
+    def from_json(cls, data: dict) -> SampleReport:
+        """The report as :func:`~artiaug.io.workfolder.read_json` gives it back; raises KeyError or
+        TypeError where it was written with other fields."""
+        return cls(data["fingerprint"], [SampleRecord(**r) for r in data["samples"]], dict(data.get("skipped", {})),
+                   data.get("settings"), data.get("summary"))
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON object written: the summary and settings first, where there are any."""
+        head = {k: v for k, v in (("summary", self.summary), ("settings", self.settings)) if v is not None}
+        return {**head, "fingerprint": self.fingerprint, "samples": self.samples, "skipped": self.skipped}
+
+
+def read_report(out: Path) -> SampleReport:
+    """The :class:`SampleReport` of output folder ``out``; a missing, broken or outdated one names the
+    command to rerun."""
+    return read_record(Path(out) / REPORT_FILE, SampleReport.from_json)
+
+
+def write_report(out: Path, report: SampleReport) -> Path:
+    """Write ``report`` as ``out/report.json``, atomically."""
+    return write_json(Path(out) / REPORT_FILE, report.to_json())
 
 
 @dataclass
@@ -702,7 +740,7 @@ class SampleRun:
         previous: dict[str, SampleRecord] = {}
         report = current(out / REPORT_FILE, fingerprint)
         if report is not None:
-            previous = {r["name"]: SampleRecord(**r) for r in report.get("samples", [])}
+            previous = {r.name: r for r in SampleReport.from_json(report).samples}
         elif (out / REPORT_FILE).is_file():
             for name in (str(r.get("name", "")) for r in read_json(out / REPORT_FILE).get("samples", [])):
                 if name and Path(name).name == name:  # a sample folder's own name, nothing above it
@@ -729,8 +767,7 @@ class SampleRun:
 
     def write(self) -> None:
         """``report.json`` with the attempts so far, so an interrupted run resumes from them."""
-        write_json(self.out / REPORT_FILE, {"fingerprint": self.fingerprint, "samples": self.records(),
-                                            "skipped": self.skipped()})
+        write_report(self.out, SampleReport(self.fingerprint, self.records(), self.skipped()))
 
     def close(self) -> list[SampleRecord]:
         """The finished run's records, its report written; a skipped reference's attempts are removed,
