@@ -175,19 +175,19 @@ def layout(asset: Asset, pieces: list[Hull], piece_link: list[str], axis_span: f
                 chunks.append(ends)
                 axis_rows[str(tree[c].joint)] = (row, row + 1)
                 row += 2
-        anchor_rows, slots = {}, {}
+        anchor_rows, anchors, slots = {}, {}, {}
         for sliding in [part, *(tree[c] for c in part.children)]:
             anchor = _anchor(asset, sliding)
             if anchor is not None:
                 chunks.append(anchor[None])
-                anchor_rows[sliding.top] = row
+                anchor_rows[sliding.top], anchors[sliding.top] = row, anchor
                 row += 1
         held = {m: pieces[m] for m in piece_rows}
         for child in (tree[c] for c in part.children):
-            if child.top not in anchor_rows or not any(link in child.links for link in piece_link):
+            if child.top not in anchors or not any(link in child.links for link in piece_link):
                 continue
             slots[child.top] = []
-            for direction, sides in _slot_walls(asset, held, child, frames):
+            for direction, sides in _slot_walls(asset, held, child, anchors[child.top], frames):
                 walls = []
                 for side in sides:
                     if isinstance(side, np.ndarray):  # a point a ray met: a point of the part
@@ -218,15 +218,15 @@ Wall = np.ndarray | list[tuple[int, int]]
 (piece, vertex) pairs of the vertices that make it."""
 
 
-def _slot_walls(asset: Asset, hulls: dict[int, Hull], child: Part, frames: dict[str, np.ndarray]
-                ) -> list[tuple[np.ndarray, tuple[Wall, Wall]]]:
-    """The slot of the parent's convex ``hulls`` (piece index -> hull) around sliding part ``child``:
-    (direction (3,), (the wall against it, the wall along it)) for its axis and two directions across
-    it, object frame (see :class:`Slot`); a direction where the walls do not bound the child within
-    :data:`SLOT_GAP` of its extent is left out, and the axis too where none across it is kept."""
-    anchor = _anchor(asset, child)
+def _slot_walls(asset: Asset, hulls: dict[int, Hull], child: Part, anchor: np.ndarray,
+                frames: dict[str, np.ndarray]) -> list[tuple[np.ndarray, tuple[Wall, Wall]]]:
+    """The slot of the parent's convex ``hulls`` (piece index -> hull) around sliding part ``child``, whose
+    anchor (:func:`_anchor`) is ``anchor`` (3,): (direction (3,), (the wall against it, the wall along
+    it)) for its axis and two directions across it, object frame (see :class:`Slot`); a direction where
+    the walls do not bound the child within :data:`SLOT_GAP` of its extent is left out, and the axis too
+    where none across it is kept."""
     joint = asset.joint(child.joint) if child.joint else None
-    assert anchor is not None and joint is not None  # a sliding part with visuals
+    assert joint is not None  # a sliding part
     axis = frames[child.top][:3, :3] @ joint.axis
     axis = axis / np.linalg.norm(axis)
     vertices = np.concatenate([v.mesh.vertices for name in child.links for v in asset.links[name].visuals])
@@ -675,7 +675,7 @@ def piece_field(lay: Layout, cages: np.ndarray, faces: np.ndarray, blend: float 
     radius = hinge * lay.asset.bbox_diagonal()
     operators, hinges = [], []
     for c, pp in enumerate(lay.parts):
-        ids = [m for m in sorted(pp.piece_rows) if m not in carried] or sorted(pp.piece_rows)
+        ids = _leading(pp, carried)
         if not ids:
             operators.append(sparse.csr_matrix((len(pp.points), columns)))
             continue
@@ -685,8 +685,7 @@ def piece_field(lay: Layout, cages: np.ndarray, faces: np.ndarray, blend: float 
         if share.any():
             parent = parent_part(lay, c)
             assert parent is not None  # a share needs a parent (see hinge_share)
-            up = [m for m in sorted(lay.parts[parent].piece_rows) if m not in carried] or sorted(
-                lay.parts[parent].piece_rows)
+            up = _leading(lay.parts[parent], carried)
             rows = lay.parts[parent].points
             up_span = rows.max(axis=0) - rows.min(axis=0)
             up_weights = blend_weights(pp.points, [lay.pieces[m] for m in up], blend * float(np.linalg.norm(up_span)))
@@ -696,6 +695,11 @@ def piece_field(lay: Layout, cages: np.ndarray, faces: np.ndarray, blend: float 
                                 lay.parts[parent].origin_rows[pp.part.top]))
         operators.append(_operator(pp.points, ids, weights, cages, faces, columns, chunk))
     return PieceField(operators, cages, hinges)
+
+
+def _leading(pp: PartPoints, carried: Collection[int]) -> list[int]:
+    """The pieces of ``pp`` whose fields lead its points: all but the ``carried`` ones, unless it has no other."""
+    return [m for m in sorted(pp.piece_rows) if m not in carried] or sorted(pp.piece_rows)
 
 
 def scaling_displacements(lay: Layout, factors: dict[str, np.ndarray]) -> list[np.ndarray]:
@@ -735,6 +739,7 @@ def scaling_displacements(lay: Layout, factors: dict[str, np.ndarray]) -> list[n
 
 def _wall_points(pp: PartPoints, top: str) -> list[int]:
     """The rows of ``pp``'s slot walls around child ``top`` that are points of their own (met by a ray),
-    not vertices of its pieces."""
-    pieces = {r for rows in pp.piece_rows.values() for r in range(rows.start, rows.stop)}
-    return [r for slot in pp.slots.get(top, ()) for r in (*slot.lower, *slot.upper) if r not in pieces]
+    not vertices of its pieces (which :func:`layout` lays out as one block of rows)."""
+    first = min((rows.start for rows in pp.piece_rows.values()), default=0)
+    last = max((rows.stop for rows in pp.piece_rows.values()), default=0)
+    return [r for slot in pp.slots.get(top, ()) for r in (*slot.lower, *slot.upper) if not first <= r < last]
