@@ -81,6 +81,11 @@ bench: venv
 	done
 	$(BIN)/python benchmarks/bench_appearance.py --data $(SHARED) --out benchmarks/results/appearance.json
 	$(BIN)/python benchmarks/bench_categories.py --data $(SHARED) --out benchmarks/results/categories.json
+	cp work/bench-categories/Bucket/out/contact_sheets/100431.png docs/images/bucket-100431.png
+	cp work/bench-categories/Laptop/out/contact_sheets/10239.png docs/images/laptop-10239.png
+	# wire handles, on the Bucket work folder bench_categories.py leaves
+	$(BIN)/python benchmarks/bench_wire.py --data $(SHARED) --out benchmarks/results/wire.json \
+	  --figure docs/images/wire-bucket.png
 	$(BIN)/python benchmarks/bench_dataset.py --data $(SHARED) --out benchmarks/results/dataset.json
 	$(BIN)/python benchmarks/correction_history.py --work work/bench-categories/Microwave/work \
 	  --object $(SHARED)/7304 --settings work/bench-categories/Microwave/defaults.toml --draws 12 \

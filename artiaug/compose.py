@@ -13,10 +13,16 @@ convex pieces, with
   field takes it (parts stay attached); a sliding part that sits in a slot of
   its parent keeps its fit in it (:class:`Slot`); a revolute axis keeps its direction,
   or, where the layout holds its two axis points (a handle between its ears),
-  runs through where the parent's field took them,
+  runs through where the parent's field took them, the joint's origin on that line,
 - prismatic travel scaled with the child part's extent along its axis,
 - optionally, a revolute child that the deformation turned about its hinge turned
-  back to its reference's rest angle (:func:`hinge_turns`).
+  back to its reference's rest angle (:func:`hinge_turns`),
+- a wire-like part (a bucket's wire handle: :func:`wire_like`) moved by one affine map, the
+  one nearest its pieces' field, its ends blended into the field of the ears they sit in: it
+  keeps its form, and no wave or kink from the fields of the many small pieces along it;
+  a plate-like part (a lid, a door: :func:`plate_normal`) moved across its plane by the affine
+  function nearest the field's, so it stays flat and its layers (a screen, the panel behind it)
+  stay in their order (:func:`stiff`).
 
 :class:`PieceField` is the method's field: each piece's cage deformation,
 blended across the pieces of a part with a smooth partition of unity (no seams
@@ -31,9 +37,10 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import sparse
+from scipy.spatial import cKDTree
 
 from artiaug.asset import Asset, Link, SurfaceMesh, Visual
-from artiaug.decompose.convex import plane_equations, signed_distance_bound
+from artiaug.decompose.convex import plane_equations, sample_surface, signed_distance_bound
 from artiaug.deform.mvc import mean_value_coordinates
 from artiaug.ingest import Part, parts
 from artiaug.simready import Hull, convex_hull, is_flat, reposed, thickened
@@ -62,6 +69,9 @@ class PartPoints:
             :func:`attach` makes the child follow its parent (see :func:`layout`).
         slots: top link name of a sliding child part -> the slots (:class:`Slot`) of this part that bound it,
             one per direction (its axis, and across it).
+        wire: whether the part is wire-like (:func:`wire_like`).
+        plate: the part's (3,) unit normal where it is plate-like and not wire-like (:func:`plate_normal`),
+            else ``None``.
     """
 
     part: Part
@@ -73,6 +83,158 @@ class PartPoints:
     planar: dict[tuple[str, int], np.ndarray] = field(default_factory=dict)
     anchor_rows: dict[str, int] = field(default_factory=dict)
     slots: dict[str, list[Slot]] = field(default_factory=dict)
+    wire: bool = False
+    plate: np.ndarray | None = None
+
+
+WIRE_RADIUS = 0.08
+""":func:`wire_like` looks at the surface around each point within this share of the part's diagonal."""
+
+WIRE_LINE = 0.1
+"""Around a point of a wire the surface runs along one line: the second variance of its neighbourhood's
+principal axes is under this share of the first (a tube of radius r over a neighbourhood of radius R
+gives about 1.5 (r / R)^2; a plate gives about 1)."""
+
+WIRE_SHARE = 0.5
+"""A part is wire-like where at least this share of its surface runs along one line."""
+
+WIRE_PIN = 100.0
+"""Weight, over a point of a wire's or plate's own field, of a point fully led by its parent (its hinge
+share 1: a handle's ends in their ears) in the fit of the part's affine map (:func:`stiff`)."""
+
+PLATE_RATIO = 0.2
+"""A part is plate-like where its visual surface's thinnest principal spread is under this share of its
+widest. On the shared objects: laptop lids and bases at 0.03 to 0.16, doors at 0.05 to 0.16, scissor legs
+at 0.02 to 0.07, drawers at 0.15 to 0.2, three faucet bodies at 0.14 to 0.19; thicker doors at 0.23 to 0.32
+and the bodies of buckets, refrigerators, cabinets and microwaves at 0.33 or more are not plates."""
+
+
+def wire_like(asset: Asset, part: Part, count: int = 2000) -> bool:
+    """Whether ``part``'s visual surface is wire-like: around most of its points (:data:`WIRE_SHARE`)
+    it runs along one line (:data:`WIRE_LINE`, :data:`WIRE_RADIUS`): a bucket's wire handle, a wire
+    frame, a thin leg; not a lid, a blade or a door. ``count`` points sampled over the surface, the
+    same ones for the same meshes."""
+    meshes = [v.mesh for name in part.links for v in asset.links[name].visuals if len(v.mesh.faces)]
+    if not meshes:
+        return False
+    rows = np.cumsum([0] + [len(m.vertices) for m in meshes])
+    vertices = np.concatenate([m.vertices for m in meshes])
+    faces = np.concatenate([m.faces + r for m, r in zip(meshes, rows, strict=False)])
+    points, _ = sample_surface(vertices, faces, count, np.random.default_rng(0))
+    size = float(np.linalg.norm(np.ptp(points, axis=0)))
+    if size <= 0:
+        return False
+    near = cKDTree(points).query_ball_point(points, WIRE_RADIUS * size)
+    lengths = np.array([len(n) for n in near])
+    around = sparse.csr_matrix((np.ones(lengths.sum()), np.concatenate(near), np.r_[0, np.cumsum(lengths)]),
+                               shape=(count, count))
+    mean = around @ points / lengths[:, None]
+    second = (around @ np.einsum("ni,nj->nij", points, points).reshape(count, 9)).reshape(count, 3, 3)
+    spread = np.linalg.eigvalsh(second / lengths[:, None, None] - np.einsum("ni,nj->nij", mean, mean))
+    along_one = spread[:, 1] < WIRE_LINE * np.maximum(spread[:, 2], 1e-300)
+    return bool(along_one.mean() >= WIRE_SHARE)
+
+
+def plate_normal(asset: Asset, part: Part) -> np.ndarray | None:
+    """(3,) the unit normal of ``part`` where it is plate-like (its visual surface's thinnest principal
+    spread, area-weighted, under :data:`PLATE_RATIO` of its widest: a lid, a door, a blade), else None."""
+    tris = [v.mesh.vertices[v.mesh.faces] for name in part.links for v in asset.links[name].visuals]
+    if not tris:
+        return None
+    tri = np.concatenate(tris)
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    if area.sum() <= 0:
+        return None
+    centres, weight = tri.mean(axis=1), area / area.sum()
+    rel = centres - weight @ centres
+    spread, axes = np.linalg.eigh((rel * weight[:, None]).T @ rel)
+    if spread[0] >= PLATE_RATIO**2 * spread[2]:
+        return None
+    return axes[:, 0]
+
+
+@dataclass
+class Stiff:
+    """How the displacement of a wire-like or plate-like part is made affine (:func:`stiff`).
+
+    Attributes:
+        centre, size: the part's rest points' mean (3,) and bounding-box diagonal (metres), the frame
+            of the affine map's coordinates.
+        design: (N, 4) ``[1, x, y, z]`` of the part's rest points in that frame.
+        fit: (4, N + E) weighted least squares from displacements at those points and at the ``ends``
+            to the affine map's coefficients.
+        kept: (N,) in [0, 1], how much of the field's own displacement each point keeps: its hinge
+            share (a handle's ends in their ears, a lid's hinge edge on its base go on following the
+            parent), and 1 at the part's pivot (its top frame origin, on the joint axis, often between
+            a handle's ends, away from any of its surface; :func:`attach` seats the part by it).
+        normal: ``None`` for a wire, whose every component is made affine; a plate's (3,) unit
+            normal, along which alone its displacement is (it keeps flat, its shape in its plane is
+            the field's).
+        parent: the index of the parent part (``None`` for the root).
+        ends: the E rows of the parent's points that the map carries exactly where the parent's
+            field does: a wire's two hinge axis ends (:attr:`PartPoints.axis_rows`), or none.
+    """
+
+    centre: np.ndarray
+    size: float
+    design: np.ndarray
+    fit: np.ndarray
+    kept: np.ndarray
+    normal: np.ndarray | None = None
+    parent: int | None = None
+    ends: tuple[int, ...] = ()
+
+    def _data(self, displacements: np.ndarray) -> np.ndarray:
+        """What of (K, W) ``displacements`` is made affine: all of a wire's, a plate's (K, 1) normal component."""
+        if self.normal is None:
+            return displacements
+        assert displacements.shape[1] == 3, "a plate's normal component needs x, y and z"
+        return displacements @ self.normal[:, None]
+
+    def _back(self, displacements: np.ndarray, change: np.ndarray) -> np.ndarray:
+        """``displacements`` plus ``change`` of what :meth:`_data` takes of them."""
+        return displacements + change if self.normal is None else displacements + change @ self.normal[None, :]
+
+    def coefficients(self, displacements: np.ndarray, parent: np.ndarray | None) -> np.ndarray:
+        """(4, W') the affine map nearest (N, W) ``displacements`` (metres) as above; ``parent`` the
+        parent part's displacements (read where there are ``ends``)."""
+        held = parent[list(self.ends)] if self.ends and parent is not None else displacements[:0]
+        return self.fit @ np.concatenate([self._data(displacements), self._data(held)])
+
+    def __call__(self, displacements: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
+        """(N, W) ``displacements`` made the affine map of ``coefficients`` but where :attr:`kept`."""
+        data = self._data(displacements)
+        return self._back(displacements, (1.0 - self.kept)[:, None] * (self.design @ coefficients - data))
+
+    def correction(self, points: np.ndarray, raw: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
+        """(K, W) what the part's making affine changes at other (K, 3) rest ``points`` (a child's, near
+        its hinge) where its own field gives them (K, W) ``raw`` displacements."""
+        design = np.c_[np.ones(len(points)), (points - self.centre) / self.size]
+        return self._back(np.zeros_like(raw), design @ coefficients - self._data(raw))
+
+
+def stiff(points: np.ndarray, share: np.ndarray, pivot: int, normal: np.ndarray | None = None,
+          parent: int | None = None, ends: tuple[int, ...] = (), end_points: np.ndarray | None = None) -> Stiff:
+    """The :class:`Stiff` of a part with (N, 3) rest ``points``, its hinge ``share`` (N,) and its ``pivot``
+    row: the affine displacement (or, with a plate's ``normal``, the affine displacement along it)
+    nearest the field's in least squares, each point weighted 1 + :data:`WIRE_PIN` x its share (so that
+    the map meets the parent's field where the two are blended), the pivot 0, among those that carry
+    the ``parent``'s rows ``ends`` (at rest (E, 3) ``end_points``) exactly where its field does, so a
+    wire's ends stay on the axis through them wherever the parent takes it.
+    """
+    at = np.zeros((0, 3)) if end_points is None else end_points
+    centre, size = points.mean(axis=0), max(float(np.linalg.norm(np.ptp(points, axis=0))), 1e-12)
+    design = np.c_[np.ones(len(points)), (points - centre) / size]
+    held = np.c_[np.ones(len(at)), (at - centre) / size]
+    weight = 1.0 + WIRE_PIN * share
+    weight[pivot] = 0.0
+    # the least squares with equality constraints, through its KKT system
+    kkt = np.block([[design.T @ (design * weight[:, None]), held.T], [held, np.zeros((len(at), len(at)))]])
+    inverse = np.linalg.pinv(kkt, rcond=1e-12)
+    fit = np.c_[inverse[:4, :4] @ (design * weight[:, None]).T, inverse[:4, 4:]]
+    kept = share.copy()
+    kept[pivot] = 1.0
+    return Stiff(centre, size, design, fit, kept, normal, parent, tuple(ends))
 
 
 SLOT_GAP = 0.25
@@ -197,8 +359,10 @@ def layout(asset: Asset, pieces: list[Hull], piece_link: list[str], axis_span: f
                     else:  # vertices of the part's pieces
                         walls.append(tuple(piece_rows[m].start + k for m, k in side))
                 slots[child.top].append(Slot(direction, *walls))
+        wire = part.joint is not None and wire_like(asset, part)
         out.append(PartPoints(part, np.concatenate(chunks), visual_rows, piece_rows, origin_rows, axis_rows,
-                              planar, anchor_rows, {t: s for t, s in slots.items() if s}))
+                              planar, anchor_rows, {t: s for t, s in slots.items() if s}, wire,
+                              None if wire else plate_normal(asset, part)))
     return Layout(asset, pieces, list(piece_link), out, frames)
 
 
@@ -398,11 +562,11 @@ def compose(lay: Layout, displacements: list[np.ndarray], min_thickness: float =
     links: dict[str, Link] = {}
     pieces: list[Hull | None] = [None] * len(lay.pieces)
     origin: dict[str, np.ndarray] = {}
-    axes: dict[str, np.ndarray] = {}
+    axes: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for pp, disp in zip(lay.parts, moved, strict=True):
         new = pp.points + disp
         for joint_name, (a, b) in pp.axis_rows.items():
-            axes[joint_name] = new[b] - new[a]
+            axes[joint_name] = (new[a], new[b])
         for link_name in pp.part.links:
             link = asset.links[link_name]
             if visuals:
@@ -420,6 +584,11 @@ def compose(lay: Layout, displacements: list[np.ndarray], min_thickness: float =
         for m, rows in pp.piece_rows.items():
             pieces[m] = (convex_hull(new[rows], min_thickness) if visuals
                          else Hull(thickened(new[rows], min_thickness), np.zeros((0, 3), dtype=np.int64)))
+    for joint in asset.joints:
+        ends = axes.get(joint.name)
+        if ends is not None and np.linalg.norm(ends[1] - ends[0]) > 1e-12:  # the pivot onto the line through them
+            u = (ends[1] - ends[0]) / np.linalg.norm(ends[1] - ends[0])
+            origin[joint.child] = ends[0] + u * ((origin[joint.child] - ends[0]) @ u)
     frames = {}
     for link_name, pose in lay.frames.items():
         frames[link_name] = pose.copy()
@@ -428,9 +597,10 @@ def compose(lay: Layout, displacements: list[np.ndarray], min_thickness: float =
     joints = []
     for joint in asset.joints:
         change = {"origin": np.linalg.inv(frames[joint.parent]) @ frames[joint.child]}
-        if joint.name in axes and np.linalg.norm(axes[joint.name]) > 1e-12:
+        ends = axes.get(joint.name)
+        if ends is not None and np.linalg.norm(ends[1] - ends[0]) > 1e-12:
             # through the two axis points the parent's field moved, in the child frame (whose rotation is kept)
-            along = frames[joint.child][:3, :3].T @ axes[joint.name]
+            along = frames[joint.child][:3, :3].T @ (ends[1] - ends[0])
             change["axis"] = along / np.linalg.norm(along)
         if limits and joint.name in limits:
             change.update(lower=limits[joint.name][0], upper=limits[joint.name][1])
@@ -542,6 +712,9 @@ class Hinge:
             (0 at the child's pivot row, which :func:`attach` reads).
         child_pivot, parent_pivot: the rows of the child's top frame origin in the child's and
             the parent's points.
+        rows: where the parent's field is made affine (:class:`Stiff`), the child's rows the parent leads
+            in part (share > 0), and ``parent_field`` (K, 42 M) the parent's own field there, so that
+            they follow what the parent's field was made; else empty, and ``parent_field`` ``None``.
     """
 
     child: int
@@ -549,6 +722,8 @@ class Hinge:
     share: np.ndarray
     child_pivot: int
     parent_pivot: int
+    rows: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    parent_field: sparse.csr_matrix | None = None
 
 
 @dataclass
@@ -563,11 +738,16 @@ class PieceField:
             part's rows near its hinge mix in the parent's pieces by the hinge's share.
         cages: (M, 42, 3) cage vertices of every piece, metres.
         hinges: the revolute children whose hinge regions follow their parents, parents first.
+        stiff: per part, how its displacement is made affine (:class:`Stiff`) where it is wire-like
+            or plate-like and the field makes it so, else ``None`` (empty: none anywhere).
+        points: per part, its (N_p, 3) rest points (:attr:`PartPoints.points`).
     """
 
     operators: list[sparse.csr_matrix]
     cages: np.ndarray
     hinges: list[Hinge] = field(default_factory=list)
+    stiff: list[Stiff | None] = field(default_factory=list)
+    points: list[np.ndarray] = field(default_factory=list)
 
     def displacements(self, offsets: np.ndarray) -> list[np.ndarray]:
         """Per part (N_p, 3) displacements for cage vertex ``offsets`` (M, 42, 3), metres; the field moves
@@ -575,19 +755,33 @@ class PieceField:
 
         A hinged child's rows away from its hinge are its own field translated so that its pivot
         goes where the parent's field takes it (s = 0), its hinge rows the parent's field (s = 1),
-        mixed in between, so :func:`attach` then has only the parent's own translation to add.
+        mixed in between, so :func:`attach` then has only the parent's own translation to add. A
+        wire-like or plate-like part's displacements are then made affine (:attr:`stiff`).
         """
         offsets = np.asarray(offsets, np.float64)
         flat = offsets.reshape(-1, offsets.shape[-1])
         out = [op @ flat for op in self.operators]
-        moved: dict[int, tuple[Hinge, np.ndarray]] = {}
-        for h in self.hinges:
-            shift = out[h.parent][h.parent_pivot] - out[h.child][h.child_pivot]
-            out[h.child] = out[h.child] + (1.0 - h.share)[:, None] * shift
-            if h.parent in moved:  # the parent's own translation, where the hinge sits, for the parent-led rows
-                up, up_shift = moved[h.parent]
-                out[h.child] = out[h.child] + h.share[:, None] * ((1.0 - up.share[h.parent_pivot]) * up_shift)
-            moved[h.child] = (h, shift)
+        hinged = {h.child: h for h in self.hinges}
+        shifts: dict[int, np.ndarray] = {}
+        affine: dict[int, np.ndarray] = {}
+        for c in range(len(out)):  # parents first
+            h = hinged.get(c)
+            if h is not None:
+                shift = out[h.parent][h.parent_pivot] - out[c][h.child_pivot]
+                out[c] = out[c] + (1.0 - h.share)[:, None] * shift
+                if h.parent in shifts:  # the parent's own translation, where the hinge sits, for the parent-led rows
+                    up = hinged[h.parent]
+                    out[c] = out[c] + h.share[:, None] * ((1.0 - up.share[h.parent_pivot]) * shifts[h.parent])
+                if h.parent_field is not None:  # the parent-led rows follow the parent's field as it was made affine
+                    parent = self.stiff[h.parent]
+                    assert parent is not None  # a hinge keeps the parent's field only where it is (piece_field)
+                    change = parent.correction(self.points[c][h.rows], h.parent_field @ flat, affine[h.parent])
+                    out[c][h.rows] += h.share[h.rows, None] * change
+                shifts[c] = shift
+            made = self.stiff[c] if self.stiff else None
+            if made is not None:
+                affine[c] = made.coefficients(out[c], out[made.parent] if made.parent is not None else None)
+                out[c] = made(out[c], affine[c])
         return out
 
 
@@ -662,26 +856,41 @@ def hinge_share(lay: Layout, child: int, radius: float) -> np.ndarray:
 
 
 def piece_field(lay: Layout, cages: np.ndarray, faces: np.ndarray, blend: float = 0.03, hinge: float = 0.0,
-                chunk: int = 4096, carried: Collection[int] = ()) -> PieceField:
+                chunk: int = 4096, carried: Collection[int] = (), wire: bool = False,
+                plate: bool = False) -> PieceField:
     """The :class:`PieceField` of ``lay`` for piece ``cages`` (M, 42, 3) metres with cage ``faces``.
 
     The blend width is ``blend`` times each part's bounding-box diagonal. With ``hinge`` > 0,
     the points of each revolute child near its axis and its parent follow the parent's field
     (:func:`hinge_share`, radius ``hinge`` times the object's diagonal). The ``carried`` pieces
     (a button no other shot has) lead no point: theirs follow the part's other pieces, the one they
-    sit on first, unless the part has no other.
+    sit on first, unless the part has no other. With ``wire``, a wire-like part
+    (:attr:`PartPoints.wire`) moves by the affine map nearest what the pieces give it that carries its
+    hinge axis's two ends where the parent's field does, its ends blended into its parent's field by
+    their hinge share; with ``plate``, a plate-like part (:attr:`PartPoints.plate`) moves along its
+    normal by the affine function nearest the pieces' (so it stays flat), blended alike (:func:`stiff`).
+    A plate's displacements need the three coordinates together, so :meth:`PieceField.displacements`
+    then takes (M, 42, 3) offsets only.
     """
     columns = cages.shape[1] * len(lay.pieces)
     radius = hinge * lay.asset.bbox_diagonal()
-    operators, hinges = [], []
+    operators, hinges, stiffened = [], [], []
     for c, pp in enumerate(lay.parts):
         ids = _leading(pp, carried)
+        share = hinge_share(lay, c, radius)
+        up_part, pivot = parent_part(lay, c), pp.origin_rows[pp.part.top]
+        if wire and pp.wire and up_part is not None:
+            ends = lay.parts[up_part].axis_rows.get(str(pp.part.joint), ())
+            stiffened.append(stiff(pp.points, share, pivot, None, up_part, ends, lay.parts[up_part].points[list(ends)]))
+        elif plate and pp.plate is not None:
+            stiffened.append(stiff(pp.points, share, pivot, pp.plate))
+        else:
+            stiffened.append(None)
         if not ids:
             operators.append(sparse.csr_matrix((len(pp.points), columns)))
             continue
         span = pp.points.max(axis=0) - pp.points.min(axis=0)
         weights = blend_weights(pp.points, [lay.pieces[m] for m in ids], blend * float(np.linalg.norm(span)))
-        share = hinge_share(lay, c, radius)
         if share.any():
             parent = parent_part(lay, c)
             assert parent is not None  # a share needs a parent (see hinge_share)
@@ -691,10 +900,15 @@ def piece_field(lay: Layout, cages: np.ndarray, faces: np.ndarray, blend: float 
             up_weights = blend_weights(pp.points, [lay.pieces[m] for m in up], blend * float(np.linalg.norm(up_span)))
             ids = ids + up
             weights = np.concatenate([weights * (1.0 - share)[:, None], up_weights * share[:, None]], axis=1)
-            hinges.append(Hinge(c, parent, share, pp.origin_rows[pp.part.top],
-                                lay.parts[parent].origin_rows[pp.part.top]))
+            hinge = Hinge(c, parent, share, pp.origin_rows[pp.part.top], lay.parts[parent].origin_rows[pp.part.top])
+            if stiffened[parent] is not None:
+                hinge.rows = np.flatnonzero(share > 0)
+                hinge.parent_field = _operator(pp.points[hinge.rows], up, up_weights[hinge.rows], cages, faces,
+                                               columns, chunk)
+            hinges.append(hinge)
         operators.append(_operator(pp.points, ids, weights, cages, faces, columns, chunk))
-    return PieceField(operators, cages, hinges)
+    return PieceField(operators, cages, hinges, stiffened if any(w is not None for w in stiffened) else [],
+                      [pp.points for pp in lay.parts])
 
 
 def _leading(pp: PartPoints, carried: Collection[int]) -> list[int]:

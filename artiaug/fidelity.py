@@ -13,6 +13,9 @@ topology, same order), so each part can be compared vertex for vertex.
   distance from the joint's axis to the nearest vertex of the child part, in
   the sample less that in the reference (0 if not farther), over the sample's
   diagonal: a handle whose end left its ear on the rim has a gap.
+- **Wire proportions** (:func:`wire_form`): a wire-like part's size against its parent's and its
+  aspect (a handle's arch height over its width); a sample's are held to the range its shots'
+  span, widened by :data:`WIRE_MARGIN` (:class:`WireRange`).
 - **Form limits**: how much of either the shots themselves imply. Deformed
   towards each other shot by its fitted coefficients, a reference's parts
   take that shot's form, with its own bends; a sample whose part is more
@@ -116,3 +119,39 @@ class FormLimits:
         out += [f"{name} gap {value:.3f} beyond {self.gaps[name]:.3f}"
                 for name, value in gaps.items() if name in self.gaps and value > self.gaps[name]]
         return out
+
+
+WIRE_MARGIN = 0.1
+"""How far, as a share of each end, a sample's wire proportions may lie outside the range of its shots'."""
+
+
+def wire_form(wire: np.ndarray, parent: np.ndarray) -> np.ndarray:
+    """(2,) the proportions of a wire-like part with (N, 3) vertices ``wire`` on a parent part with (M, 3)
+    vertices ``parent`` (metres, one frame): the wire's largest principal spread (root mean square
+    distance from its centroid along its principal axis) over the parent's, and its second over its
+    largest. Both are unchanged by a turn of the wire about its hinge."""
+    spread = np.linalg.svd(wire - wire.mean(axis=0), compute_uv=False)
+    up = np.linalg.svd(parent - parent.mean(axis=0), compute_uv=False)[0]
+    size = spread[0] / np.sqrt(len(wire))
+    return np.array([size / max(up / np.sqrt(len(parent)), 1e-12), spread[1] / max(spread[0], 1e-12)])
+
+
+def asset_wire_form(asset: Asset, links: list[str], parent_links: list[str]) -> np.ndarray:
+    """:func:`wire_form` of the wire-like part of ``links`` on the part of ``parent_links`` in ``asset``."""
+    return wire_form(_part_vertices(asset, links), _part_vertices(asset, parent_links))
+
+
+@dataclass(frozen=True)
+class WireRange:
+    """The proportions (:func:`wire_form`) a sample's wire-like part may have: (2,) ``lower`` and ``upper``."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+
+    @classmethod
+    def of(cls, forms: np.ndarray, margin: float = WIRE_MARGIN) -> WireRange:
+        """The range of (S, 2) shots' ``forms``, each end widened by ``margin`` of itself."""
+        return cls(forms.min(axis=0) * (1.0 - margin), forms.max(axis=0) * (1.0 + margin))
+
+    def holds(self, form: np.ndarray) -> bool:
+        return bool(np.all(form >= self.lower) and np.all(form <= self.upper))

@@ -139,12 +139,13 @@ class ShotPhysics:
 
     @classmethod
     def build(cls, lay: Layout, thickness: float, validate: ValidateConfig, blend: float = 0.03,
-              hinge: float = 0.0, unturn: bool = False) -> ShotPhysics:
+              hinge: float = 0.0, unturn: bool = False, wire: bool = False) -> ShotPhysics:
         """The physics of ``lay``, its pieces caged and blended as sampling blends them (``blend``,
-        ``hinge``: see :func:`~artiaug.compose.piece_field`)."""
+        ``hinge``, ``wire``: see :func:`~artiaug.compose.piece_field`), plates left to their pieces'
+        field: :class:`OffsetKinematics` moves every coordinate alike, which a plate's normal does not."""
         frames, _, cages = zip(*(caged(h) for h in lay.pieces), strict=True)
         field = piece_field(lay, np.stack([f.to_metres(c.vertices) for f, c in zip(frames, cages, strict=True)]),
-                            cages[0].faces, blend, hinge)
+                            cages[0].faces, blend, hinge, wire=wire)
         zero = [np.zeros_like(pp.points) for pp in lay.parts]
         reference = start_depths(piece_model(*compose(lay, zero, thickness, visuals=False),
                                              lay.piece_link).model, validate)

@@ -160,6 +160,20 @@ def part_colours(asset: Asset, size: int = 128, views: tuple[tuple[float, float]
     return {link: sums[link] / counts[link] for link in sums}
 
 
+def textured_materials(asset: Asset) -> set[str]:
+    """Names of the materials of ``asset`` whose diffuse texture file (``map_Kd``) exists."""
+    return {m.name for link in asset.links.values() for v in link.visuals for m in v.mesh.materials
+            if any(key == "map_Kd" and Path(path).is_file() for key, path in m.textures)}
+
+
+def colour_change(reference: dict[str, np.ndarray], sample: Asset) -> float:
+    """The largest change (of 255, any channel) of any link's mean colour (:func:`part_colours`) from
+    ``reference``'s (that function's result for the sample's reference) to ``sample``'s; links either
+    picture misses are left out."""
+    mine = part_colours(sample)
+    return max((float(np.abs(mine[k] - reference[k]).max()) for k in reference if k in mine), default=0.0)
+
+
 def sweep_poses(asset: Asset, steps: int) -> list[dict[str, float]]:
     """The poses of a sweep animation, {joint name: value} (radians or metres) each: every movable joint
     in turn, the others at rest (0 clipped into their limits), from rest to its lower limit, to its

@@ -2,7 +2,7 @@
 
 A file may hold any of these tables (every key optional)::
 
-    [augment]    shots, per_shape, seed, blend, hinge, axis_span, unturn, min_quality, max_redraws,
+    [augment]    shots, per_shape, seed, blend, hinge, axis_span, unturn, wire, plate, min_quality, max_redraws,
                  sheet, attempts, trim, min_kept, form
     [correct]    any field of CorrectConfig (enabled, steps, margin, aim, ...)
     [decompose]  any field of DecomposeConfig: CoACD's arguments by CoACD's names (threshold,
@@ -76,9 +76,21 @@ class Settings:
         unturn: a revolute child that a sample's deformation turns about its hinge (the blade of an
             open pair of scissors carried towards a shut pair's) is turned back, so the sample stores
             it at its reference's rest angle relative to its parent, where its limits apply.
+        wire: a wire-like moving part (a bucket's wire handle: :func:`artiaug.compose.wire_like`)
+            moves by the affine map nearest what its pieces' field gives it, its ends blended into
+            the field of the ears they sit in (``hinge``), so it keeps its form instead of waving or
+            kinking where its many small pieces meet; and a draw whose wire's size against its parent
+            or aspect (arch height over width) falls outside the range of the reference's and its
+            reconstructions of the shots, widened by 10% (:class:`artiaug.fidelity.WireRange`), is
+            drawn again.
+        plate: a plate-like part (thin along one axis: a laptop's lid and base, a door, a scissor leg:
+            :func:`artiaug.compose.plate_normal`) moves across its plane by the affine function of
+            position nearest what its pieces' field gives it, so it stays flat (it may tilt and thicken)
+            instead of bowing or denting; in its plane it keeps the field's change of shape.
         min_quality: triangles of the visual meshes and pieces whose quality (twice the area
             over the squared longest edge; 0.87 equilateral) exceeds this must not flip.
-        max_redraws: new codes drawn for one sample while it would flip such a triangle.
+        max_redraws: new codes drawn for one sample while it would flip such a triangle (or put a
+            wire out of proportion, see ``wire``).
         sheet: samples shown on each reference's contact sheet.
         attempts: attempts per reference at most, as a multiple of ``per_shape``: a sample that
             still fails after correction is kept under ``rejected/`` and a new code is drawn.
@@ -109,6 +121,8 @@ class Settings:
     hinge: float = 0.02
     axis_span: float = 0.25
     unturn: bool = True
+    wire: bool = True
+    plate: bool = True
     min_quality: float = 0.05
     max_redraws: int = 10
     sheet: int = 15

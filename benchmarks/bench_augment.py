@@ -7,7 +7,11 @@ of sampling + composing + exporting (median, goal under 0.3 s), of validation
 and of correction (median and 95th percentile, goal under 0.5 s median), the
 attempts, first-try passes and passes after correction, why the others were
 rejected, the worst part distortion and joint gap of each accepted sample
-(:mod:`artiaug.fidelity`), and the peak memory of the process; then, where SAPIEN is
+(:mod:`artiaug.fidelity`), of each wire-like part (a bucket's handle) its distortion,
+gap and whether its proportions lie in its shots' range, the appearance of each
+accepted sample against its reference (the largest change of a link's mean colour
+over three views, of 255, and any texture of the reference the sample lacks:
+``bench_sample_appearance.py``'s check), and the peak memory of the process; then, where SAPIEN is
 installed, how many of all the samples written (rejected ones included) also
 load in SAPIEN (``validate --sapien``'s check, after the memory is taken). With
 ``--format urdf,mjcf``, how many accepted samples' ``model.xml`` compile to what their
@@ -30,6 +34,8 @@ from pathlib import Path
 import numpy as np
 from harness import machine, parser, peak_rss_mb
 
+from artiaug.io.dataset import load_object
+from artiaug.render import colour_change, part_colours, textured_materials
 from artiaug.settings import load_settings
 from artiaug.stages.augment import augment
 from artiaug.validate.mjcf_check import load_mjcf
@@ -43,6 +49,42 @@ def _quantiles(values: list[float]) -> dict[str, float]:
         return {}
     return {"median": round(float(np.median(values)), 5), "p95": round(float(np.percentile(values, 95)), 5),
             "max": round(float(np.max(values)), 5)}
+
+
+COLOUR_TOLERANCE = 10.0
+"""Largest change of a link's mean colour (of 255) counted as looking like the reference."""
+
+
+def _appearance(data: Path, samples: list[dict]) -> dict:
+    """The appearance check of every accepted sample in ``samples`` (its record, its folder in ``path``)
+    against its reference in ``data``: the distribution of the colour change, the share within
+    :data:`COLOUR_TOLERANCE`, the samples beyond it and those missing a texture."""
+    references: dict[str, tuple] = {}
+    change, missing = {}, []
+    for s in (s for s in samples if s["passed"]):
+        if s["reference"] not in references:
+            reference = load_object(data / s["reference"])
+            references[s["reference"]] = (part_colours(reference), textured_materials(reference))
+        colours, textured = references[s["reference"]]
+        sample = load_object(Path(s["path"]))
+        change[s["name"]] = round(colour_change(colours, sample), 2)
+        if not textured <= textured_materials(sample):
+            missing.append(s["name"])
+    return {"colour_change": _quantiles(list(change.values())),
+            "within_tolerance": round(float(np.mean([v <= COLOUR_TOLERANCE for v in change.values()])), 3),
+            "beyond_tolerance": {k: v for k, v in change.items() if v > COLOUR_TOLERANCE},
+            "texture_missing": missing}
+
+
+def _wires(samples: list[dict]) -> dict:
+    """Over the wire-like parts of every accepted sample: distortion, gap and the share whose proportions
+    lie in the shots' range (empty where there are none)."""
+    wires = [w for s in samples if s["passed"] for w in s.get("wires", {}).values()]
+    if not wires:
+        return {}
+    return {"parts": len(wires), "distortion": _quantiles([w["distortion"] for w in wires]),
+            "gap": _quantiles([w["gap"] for w in wires]),
+            "within_range": round(float(np.mean([w["within"] for w in wires])), 3)}
 
 
 def main() -> None:
@@ -60,6 +102,7 @@ def main() -> None:
         total = time.perf_counter() - start
         samples = json.loads((Path(tmp) / "out" / "report.json").read_text())["samples"]
         textured = sum(any((Path(s["path"]) / "images").glob("*")) for s in samples if s["passed"])
+        appearance = _appearance(args.data, samples)
         if args.sheets:
             args.sheets.mkdir(parents=True, exist_ok=True)
             for sheet in summary.sheets:
@@ -94,6 +137,8 @@ def main() -> None:
         "passed_with_textures": textured,
         "fidelity_accepted": {key: _quantiles([max(s[key].values(), default=0.0) for s in samples if s["passed"]])
                               for key in ("distortion", "gaps")},
+        "wires_accepted": _wires(samples),
+        "appearance_accepted": appearance,
         "per_sample_s": {"sample_compose_export_median": round(float(np.median(make)), 3),
                          "sample_compose_export_p95": round(float(np.percentile(make, 95)), 3),
                          "validate_median": round(float(np.median([s["seconds_validate"] for s in samples])), 3),

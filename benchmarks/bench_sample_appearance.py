@@ -20,13 +20,7 @@ import numpy as np
 from harness import machine
 
 from artiaug.io.dataset import load_object
-from artiaug.render import part_colours
-
-
-def _textured(asset) -> set[str]:
-    """Names of the materials of ``asset`` whose texture file exists."""
-    return {m.name for link in asset.links.values() for v in link.visuals for m in v.mesh.materials
-            if any(key == "map_Kd" and Path(path).is_file() for key, path in m.textures)}
+from artiaug.render import colour_change, part_colours, textured_materials
 
 
 def main() -> None:
@@ -46,13 +40,11 @@ def main() -> None:
             ref_id = s["reference"]
             if ref_id not in references:
                 reference = load_object(data / ref_id)
-                references[ref_id] = (part_colours(reference), _textured(reference))
+                references[ref_id] = (part_colours(reference), textured_materials(reference))
             colours, textured = references[ref_id]
             sample = load_object(run / s["name"])  # an accepted sample's folder
-            mine = part_colours(sample)
-            shared = [link for link in colours if link in mine]
-            worst.append(max((float(np.abs(mine[k] - colours[k]).max()) for k in shared), default=0.0))
-            if not textured <= _textured(sample):
+            worst.append(colour_change(colours, sample))
+            if not textured <= textured_materials(sample):
                 missing.append(s["name"])
         values = np.array(worst) if worst else np.zeros(1)
         result["runs"][run.name if run.name != "out" else run.parent.name] = {

@@ -243,9 +243,11 @@ def test_a_reference_that_cannot_be_sampled_is_skipped_and_the_others_carry_on(a
 
 
 def test_correct_repairs_what_sampling_without_correction_rejected(augmented, tmp_path: Path):
-    root, _, work, _ = augmented
+    _, _, work, _ = augmented
     target = tmp_path / "uncorrected"
-    common = ["--work", str(work), "--settings", str(root / "tiny.toml")]
+    bent = tmp_path / "bent.toml"  # kept flat, the demo scissors' legs pass as drawn; bent, some collide
+    bent.write_text(TINY.replace("[augment]\n", "[augment]\nplate = false\n"))
+    common = ["--work", str(work), "--settings", str(bent)]
     result = runner.invoke(app, ["sample", *common, "--out", str(target), "--no-correct"])
     assert result.exit_code == 0, result.output
     before = json.loads((target / "report.json").read_text())["samples"]
@@ -322,8 +324,8 @@ def test_a_piece_one_object_models_inside_another_part_runs_through_every_stage(
     learned = category_pairs(tmp_path / "work")
     assert learned and not [q for q in learned if q.reference == "scissors_000" and q.piece == screw]  # nor trained
     settings = load_settings("Scissors", tmp_path / "tiny.toml")
-    state = reference_state(tmp_path / "work", "scissors_000", tmp_path / "work" / "demo-data" / "scissors_000",
-                            "synchronized", settings)
+    state, bent = (reference_state(tmp_path / "work", "scissors_000", tmp_path / "work" / "demo-data" / "scissors_000",
+                                   "synchronized", replace(settings, plate=plate)) for plate in (True, False))
     rng = np.random.default_rng(0)
     inside = signed_distance_bound(state.lay.pieces[screw].vertices, plane_equations(state.lay.pieces[host]))
     assert inside.max() < 0  # at rest
@@ -345,7 +347,8 @@ def test_a_piece_one_object_models_inside_another_part_runs_through_every_stage(
         blade = sum(w[:, None] * (phi @ offsets[m])  # the blade's field where the screw sits
                     for w, phi, m in zip(weights.T, coordinates, others, strict=True))
         assert np.abs(blade).max() > 1e-4  # it moves where the screw sits, and the screw with it
-        np.testing.assert_allclose(drawn.displacements[state.lay.parts.index(part)][rows], blade, atol=1e-9)
+        own = bent.gen.displace(drawn.params)  # the leg's field before it is kept flat
+        np.testing.assert_allclose(own[state.lay.parts.index(part)][rows], blade, atol=1e-9)
 
 
 def test_a_link_cluttered_with_small_parts_in_one_object_only_runs_through_every_stage(tmp_path: Path):

@@ -1,15 +1,25 @@
 import numpy as np
 import pytest
 
-from artiaug.compose import attach, blend_weights, compose, hinge_turns, layout, piece_field, scaling_displacements
+from artiaug.compose import (
+    attach,
+    blend_weights,
+    compose,
+    hinge_turns,
+    layout,
+    piece_field,
+    scaling_displacements,
+    wire_like,
+)
 from artiaug.decompose.convex import link_mesh
 from artiaug.deform.cage import fit_cage
 from artiaug.demo import make_demo_asset
 from artiaug.demo.texture import write_texture
+from artiaug.ingest import parts
 from artiaug.io.dataset import load_object
 from artiaug.simready import Hull, convex_hull, is_flat
 from artiaug.transforms import apply, axis_angle, invert, translation
-from tests.conftest import HINGE_URDF, one_piece_per_visual, write_hinge
+from tests.conftest import BOX_OBJ, HINGE_URDF, one_piece_per_visual, write_hinge
 
 
 def _pieces(asset, split: bool = True) -> tuple[list[Hull], list[str]]:
@@ -267,8 +277,10 @@ def test_a_hinged_child_follows_its_parent_at_the_hinge_and_keeps_its_own_field_
 
 def test_a_hinge_axis_runs_through_where_the_parent_took_its_two_ends(tmp_path):
     """A lid hinged along its edge: a shear of the body moves one end of the hinge more than the
-    other, and the sample's axis follows the sheared hinge line, so the lid stays seated along it;
-    with ``axis_span`` 0 the axis keeps its direction."""
+    other, and the sample's axis follows the sheared hinge line, so the lid stays seated along it,
+    even where the body's field takes the pivot off that line (a handle's pivot between its ears, in
+    the empty middle of a bucket, where the field extrapolates); with ``axis_span`` 0 the axis keeps
+    its direction."""
     asset = load_object(write_hinge(tmp_path / "hinge"))
     pieces, owner = one_piece_per_visual(asset)
     frames = asset.link_transforms()
@@ -280,6 +292,7 @@ def test_a_hinge_axis_runs_through_where_the_parent_took_its_two_ends(tmp_path):
         body = lay.part_of("body")
         assert bool(lay.parts[body].axis_rows) == (span > 0)
         moved = [pp.points @ shear.T if p == body else np.zeros_like(pp.points) for p, pp in enumerate(lay.parts)]
+        moved[body][lay.parts[body].origin_rows["lid"]] += 0.01 * np.cross(axis, [1.0, 0.0, 0.0])  # off the line
         again, _ = compose(lay, moved)
         turned = again.link_transforms()["lid"][:3, :3] @ again.joint("hinge").axis
         np.testing.assert_allclose(turned / np.linalg.norm(turned), expected / np.linalg.norm(expected), atol=1e-9)
@@ -367,3 +380,200 @@ def test_a_planar_visual_stays_planar_so_its_back_cannot_poke_through_its_front(
     moved, _ = compose(lay, [q.points @ shear.T for q in lay.parts])
     np.testing.assert_allclose(moved.links["body"].visuals[quad].mesh.vertices, rest @ (np.eye(3) + shear).T,
                                atol=1e-12)
+
+
+def _pail(folder):
+    """A box pail with a wire handle: a tube of radius 3 mm along a half circle of radius 0.1 m over the
+    rim, hinged about the line through its two ends; returns the folder (PartNet-Mobility layout)."""
+    (folder / "textured_objs").mkdir(parents=True)
+    body = "".join(line for line in BOX_OBJ.splitlines(keepends=True) if not line.startswith(("mtllib", "usemtl")))
+    (folder / "textured_objs" / "body.obj").write_text(body)
+    angles, sides = np.linspace(0.0, np.pi, 41), np.linspace(0.0, 2 * np.pi, 8, endpoint=False)
+    rings = []
+    for t in angles:  # the arc in the x-z plane, its centre the handle's origin, on the hinge axis (x)
+        centre, tangent = 0.1 * np.array([np.cos(t), 0.0, np.sin(t)]), np.array([-np.sin(t), 0.0, np.cos(t)])
+        normal, binormal = np.cross(tangent, [0.0, 1.0, 0.0]), np.array([0.0, 1.0, 0.0])
+        rings.append(centre + 0.003 * (np.outer(np.cos(sides), normal) + np.outer(np.sin(sides), binormal)))
+    vertices = np.concatenate(rings)
+    faces = [(r * 8 + s, r * 8 + (s + 1) % 8, (r + 1) * 8 + (s + 1) % 8, (r + 1) * 8 + s)
+             for r in range(len(angles) - 1) for s in range(8)]
+    (folder / "textured_objs" / "handle.obj").write_text(
+        "".join(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in vertices)
+        + "".join("f " + " ".join(str(i + 1) for i in quad) + "\n" for quad in faces))
+    (folder / "mobility.urdf").write_text("""<?xml version="1.0"?>
+<robot name="pail">
+  <link name="base"/>
+  <link name="body">
+    <visual><geometry><mesh filename="textured_objs/body.obj" scale="0.1 0.1 0.125"/></geometry></visual>
+  </link>
+  <link name="handle"><visual><geometry><mesh filename="textured_objs/handle.obj"/></geometry></visual></link>
+  <joint name="fix" type="fixed"><parent link="base"/><child link="body"/></joint>
+  <joint name="swing" type="revolute">
+    <origin xyz="0 0 0.125"/><axis xyz="1 0 0"/><parent link="body"/><child link="handle"/>
+    <limit lower="-1.5" upper="1.5" effort="1" velocity="1"/>
+  </joint>
+</robot>
+""")
+    (folder / "meta.json").write_text('{"model_cat": "Bucket", "anno_id": "1"}')
+    (folder / "semantics.txt").write_text("body free body\nhandle hinge handle\n")
+    return folder
+
+
+def _pail_field(tmp_path, wire: bool):
+    """The pail's layout, cages and field: the body one piece, the handle six, cut along its arc."""
+    asset = load_object(_pail(tmp_path / f"pail-{wire}"))
+    handle = asset.links["handle"].visuals[0].mesh.vertices
+    angle = np.arctan2(handle[:, 2] - 0.125, handle[:, 0])
+    pieces = [convex_hull(asset.links["body"].visuals[0].mesh.vertices, 1e-3)]
+    pieces += [convex_hull(handle[(angle >= a - 1e-9) & (angle <= b + 1e-9)], 1e-3)
+               for a, b in zip(np.linspace(0, np.pi, 7)[:-1], np.linspace(0, np.pi, 7)[1:], strict=True)]
+    lay = layout(asset, pieces, ["body"] + ["handle"] * 6, axis_span=0.25)
+    cages = np.stack([fit_cage(h).vertices for h in pieces])
+    return lay, cages, piece_field(lay, cages, fit_cage(pieces[0]).faces, hinge=0.05, wire=wire)
+
+
+def test_a_wire_handle_is_told_from_lids_blades_and_doors(tmp_path):
+    pail = load_object(_pail(tmp_path / "pail"))
+    hinge = load_object(write_hinge(tmp_path / "hinge"))
+    assert wire_like(pail, next(p for p in parts(pail) if p.top == "handle"))
+    assert not wire_like(hinge, next(p for p in parts(hinge) if p.top == "lid"))  # a plate
+    texture = write_texture(tmp_path / "t.png", np.random.default_rng(0))
+    for category in ("Scissors", "StorageFurniture"):  # blades, doors, drawers
+        asset = make_demo_asset(category, np.random.default_rng(0), texture)
+        assert not any(wire_like(asset, p) for p in parts(asset)[1:]), category
+
+
+def test_a_wire_handle_keeps_its_form_where_its_pieces_fields_would_wave_it(tmp_path):
+    """Six pieces along a wire handle, each cage moved at random: the pieces' field alone waves the wire
+    (no affine map explains it); with ``wire`` it moves by one affine map away from its ears, one that
+    carries the two ends of its hinge axis where the body's field takes them, follows the body's field
+    in the ears as before, and its pivot is where it was; an affine map of every cage still moves every
+    point exactly."""
+    rng = np.random.default_rng(0)
+    waves = rng.normal(scale=0.01, size=(7, 42, 3))
+    moved = {}
+    for wire in (False, True):
+        lay, cages, field = _pail_field(tmp_path, wire)
+        c = lay.part_of("handle")
+        assert lay.parts[c].wire and not lay.parts[lay.part_of("body")].wire
+        assert bool(field.stiff) == wire
+        everything = field.displacements(waves)
+        moved[wire] = everything[c]
+        a = np.array([[1.1, 0.05, 0.0], [0.0, 0.95, 0.1], [0.02, 0.0, 1.05]])
+        exact = field.displacements(cages @ a.T + [0.01, 0.0, -0.02] - cages)[c]
+        np.testing.assert_allclose(lay.parts[c].points + exact, lay.parts[c].points @ a.T + [0.01, 0.0, -0.02],
+                                   atol=1e-9)
+    pp, share = lay.parts[c], field.hinges[0].share
+    free = share == 0
+    free[pp.origin_rows["handle"]] = False
+    design = np.c_[pp.points, np.ones(len(pp.points))][free]
+
+    def unexplained(d):  # what of the displacement of the rows away from the ears no affine map explains
+        return np.abs(d[free] - design @ np.linalg.lstsq(design, d[free], rcond=None)[0]).max()
+
+    assert unexplained(moved[False]) > 1e-3 and unexplained(moved[True]) < 1e-12
+    body = lay.parts[lay.part_of("body")]
+    ends = list(body.axis_rows["swing"])
+    assert field.stiff[c].ends == tuple(ends)
+    affine = np.linalg.lstsq(design, moved[True][free], rcond=None)[0]
+    np.testing.assert_allclose(np.c_[body.points[ends], np.ones(2)] @ affine, everything[lay.part_of("body")][ends],
+                               atol=1e-6 * 0.2)
+    deviation = np.linalg.norm(moved[True] - moved[False], axis=1)  # where the ears lead, the field still does
+    assert (share > 0.99).sum() >= 2 and deviation[share > 0.99].max() < 0.05 * deviation.max()
+    pivot = pp.origin_rows["handle"]
+    np.testing.assert_allclose(moved[True][pivot], moved[False][pivot], atol=1e-12)
+
+
+def test_a_plate_keeps_flat_where_its_pieces_fields_would_bow_it(tmp_path):
+    """A thin lid in two pieces, each cage moved at random: the pieces' field alone bows it (across its
+    plane no affine map explains it); with ``plate`` its displacement across its plane is affine away
+    from its hinge while in its plane it is the field's, and an affine map of every cage still moves
+    every point exactly."""
+    urdf = HINGE_URDF.replace('scale="0.1 0.02 0.1"', 'scale="0.1 0.003 0.08"')
+    asset = load_object(write_hinge(tmp_path / "lid", urdf))
+    lid = asset.links["lid"].visuals[0].mesh.vertices
+    body = asset.links["body"].visuals[0].mesh.vertices
+    across = int(np.argmax(np.ptp(lid, axis=0)))
+    cut = np.median(lid[:, across])
+    pieces = [convex_hull(body, 1e-3)] + [convex_hull(half, 1e-3) for half in
+                                          (lid[lid[:, across] <= cut], lid[lid[:, across] >= cut])]
+    lay = layout(asset, pieces, ["body", "lid", "lid"])
+    c = lay.part_of("lid")
+    normal = lay.parts[c].plate
+    assert normal is not None and lay.parts[lay.part_of("body")].plate is None
+    assert abs(normal @ (asset.link_transforms()["lid"][:3, :3] @ [0.0, 1.0, 0.0])) > 0.999  # its thin axis
+    cages = np.stack([fit_cage(h).vertices for h in pieces])
+    waves = np.random.default_rng(0).normal(scale=0.005, size=cages.shape)
+    moved = {}
+    for plate in (False, True):
+        field = piece_field(lay, cages, fit_cage(pieces[0]).faces, hinge=0.05, plate=plate)
+        moved[plate] = field.displacements(waves)[c]
+        a = np.array([[1.1, 0.05, 0.0], [0.0, 0.95, 0.1], [0.02, 0.0, 1.05]])
+        exact = field.displacements(cages @ a.T + [0.01, 0.0, -0.02] - cages)[c]
+        np.testing.assert_allclose(lay.parts[c].points + exact, lay.parts[c].points @ a.T + [0.01, 0.0, -0.02],
+                                   atol=1e-9)
+    pp, share = lay.parts[c], field.hinges[0].share
+    free = share == 0
+    free[pp.origin_rows["lid"]] = False
+    design = np.c_[pp.points, np.ones(len(pp.points))][free]
+
+    def bow(d):  # what of the displacement across the plane no affine map explains, away from the hinge
+        up = d[free] @ normal
+        return np.abs(up - design @ np.linalg.lstsq(design, up, rcond=None)[0]).max()
+
+    assert bow(moved[False]) > 1e-4 and bow(moved[True]) < 1e-12
+    in_plane = np.eye(3) - np.outer(normal, normal)
+    np.testing.assert_allclose(moved[True] @ in_plane, moved[False] @ in_plane, atol=1e-12)
+
+
+def test_a_draw_that_puts_a_wire_out_of_proportion_is_drawn_again(tmp_path):
+    """Held to the range of proportions its shots span, a handle stretched to twice its arch is rejected
+    (the generator draws again), one stretched within the range is not."""
+    from artiaug.deform.fit import FlipCheck
+    from artiaug.fidelity import WireRange
+    from artiaug.stages.sample import Generator
+
+    lay, _, field = _pail_field(tmp_path, True)
+    c = lay.part_of("handle")
+    checked = [FlipCheck.of(pp.points, np.zeros((0, 3), np.int64)) for pp in lay.parts]
+    gen = Generator(None, lay, field, "synchronized", checked=checked)
+    up = np.array([0.0, 0.0, 1.0])
+
+    def arched(k: float) -> list[np.ndarray]:  # the handle's arch (z above the hinge) times k
+        return [np.outer((k - 1.0) * (pp.points[:, 2] - 0.125), up) if p == c else np.zeros_like(pp.points)
+                for p, pp in enumerate(lay.parts)]
+
+    gen.wires[c] = WireRange.of(np.stack([gen.wire_forms(arched(k))[c] for k in (0.9, 1.0, 1.2)]))
+    assert not gen.rejects(arched(1.0)) and not gen.rejects(arched(1.1))
+    assert gen.rejects(arched(2.0)) and gen.rejects(arched(0.5))
+
+
+def test_a_lid_follows_its_base_at_the_hinge_as_the_base_was_kept_flat(tmp_path):
+    """A thin lid hinged on a thin base, each in pieces moved at random: both are kept flat, and the lid's
+    points its base leads (near the hinge) follow the base's flattened field there, not the bow the base's
+    pieces gave it, so lid and base meet at the hinge as they did."""
+    urdf = HINGE_URDF.replace('scale="0.1 0.02 0.1"', 'scale="0.1 0.003 0.08"').replace(
+        'scale="0.1 0.1 0.1"', 'scale="0.1 0.1 0.006"')
+    asset = load_object(write_hinge(tmp_path / "flat", urdf))
+    pieces, owner = _pieces(asset)
+    lay = layout(asset, pieces, owner)
+    body, lid = lay.part_of("body"), lay.part_of("lid")
+    normal = lay.parts[body].plate
+    assert normal is not None and lay.parts[lid].plate is not None
+    cages = np.stack([fit_cage(h).vertices for h in pieces])
+    waves = np.random.default_rng(1).normal(scale=0.004, size=cages.shape)
+    field = piece_field(lay, cages, fit_cage(pieces[0]).faces, hinge=0.1, plate=True)
+    moved = field.displacements(waves)
+    h = field.hinges[0]
+    assert h.parent_field is not None
+    rows = np.arange(len(lay.parts[body].points)) != lay.parts[body].origin_rows["base"]  # all but its pivot
+    base = lay.parts[body].points[rows]
+    design = np.c_[base, np.ones(len(base))]
+    flat = np.linalg.lstsq(design, moved[body][rows] @ normal, rcond=None)[0]  # the base's field across it: affine
+    np.testing.assert_allclose(design @ flat, moved[body][rows] @ normal, atol=1e-12)
+    led = h.share > 0.99
+    assert led.sum() >= 2
+    at_hinge = np.c_[lay.parts[lid].points[led], np.ones(led.sum())] @ flat
+    off = np.abs(moved[lid][led] @ normal - at_hinge)
+    bow = np.abs((field.operators[body] @ waves.reshape(-1, 3))[rows] @ normal - design @ flat).max()
+    assert off.max() < 0.02 * bow  # within what the rest of its share leaves to its own field

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from artiaug.asset import Asset
-from artiaug.fidelity import FormLimits, joint_gaps, part_distortion
+from artiaug.fidelity import FormLimits, WireRange, asset_wire_form, joint_gaps, part_distortion
 from artiaug.io.dataset import load_object
 
 BUCKET = "100431"
@@ -99,3 +99,29 @@ def test_form_limits_hold_samples_to_the_shots_range(bucket):
     assert why.startswith(f"{link} distortion")
     [why] = limits.beyond({}, {joint: 0.02})
     assert why.startswith(f"{joint} gap 0.020")
+
+
+def test_a_wire_keeps_its_proportions_turned_about_its_hinge_and_its_range_holds_what_the_shots_span(bucket):
+    """A handle's proportions (size against its bucket, arch over width) do not change as it turns about
+    its hinge; a range spanned by the handle and a 10% taller one holds both and a 5% taller one, and
+    not one twice as tall."""
+    joint_name, link = _handle(bucket)
+    body = [name for name in bucket.links if name != link and bucket.links[name].visuals]
+    point, direction = _axis(bucket, joint_name)
+    turn = np.linalg.qr(np.c_[direction, np.eye(3)[:, :2]])[0]  # an orthonormal frame whose first axis is the hinge's
+    rotation = turn @ np.array([[1, 0, 0], [0, np.cos(0.7), -np.sin(0.7)], [0, np.sin(0.7), np.cos(0.7)]]) @ turn.T
+    turned = _moved(bucket, link, lambda v: (v - point) @ rotation.T + point)
+    np.testing.assert_allclose(asset_wire_form(turned, [link], body), asset_wire_form(bucket, [link], body),
+                               rtol=1e-9)
+    vertices = np.concatenate([v.mesh.vertices for v in bucket.links[link].visuals])
+    rel = vertices - vertices.mean(axis=0)
+    arch = np.linalg.svd(rel, full_matrices=False)[2][1]  # the handle's second principal axis
+
+    def taller(k: float) -> Asset:
+        return _moved(bucket, link, lambda v: v + (k - 1.0) * np.outer((v - vertices.mean(axis=0)) @ arch, arch))
+
+    forms = np.stack([asset_wire_form(taller(k), [link], body) for k in (1.0, 1.1)])
+    allowed = WireRange.of(forms)
+    assert allowed.holds(forms[0]) and allowed.holds(forms[1])
+    assert allowed.holds(asset_wire_form(taller(1.05), [link], body))
+    assert not allowed.holds(asset_wire_form(taller(2.0), [link], body))

@@ -204,3 +204,26 @@ def test_every_converted_object_looks_like_its_source(converted: dict[str, tuple
                    for name, (source, out) in converted.items()}
     worst = sorted(differences.items(), key=lambda kv: -kv[1])[:5]
     assert all(d < 3.0 for d in differences.values()), worst
+
+
+def test_the_wire_like_parts_of_the_61_objects_are_bucket_handles_and_every_laptop_part_is_a_plate(
+        shared_dataset: Path):
+    """Wire-like (moved by one affine map in samples) are the handles of 11 of the 12 buckets; no lid,
+    door, drawer, blade, lever or the other bucket's broad handle is. Plate-like (kept flat) are both
+    parts of every laptop; no bucket body or refrigerator body is."""
+    from artiaug.compose import plate_normal, wire_like
+    from artiaug.ingest import parts
+
+    folders, _ = find_objects(shared_dataset, None)
+    wires, plates, solid = [], {}, []
+    for folder in folders:
+        asset = load_object(folder)
+        tree = parts(asset)
+        wires += [(asset.category, part.label) for part in tree[1:] if wire_like(asset, part)]
+        flat = [plate_normal(asset, part) is not None for part in tree]
+        plates.setdefault(asset.category, []).append(all(flat))
+        solid += [asset.category] if not flat[0] and asset.category in ("Bucket", "Refrigerator") else []
+    assert len(folders) == 61
+    assert wires == [("Bucket", "handle")] * 11
+    assert all(plates["Laptop"]) and len(plates["Laptop"]) >= 20
+    assert solid.count("Bucket") == 12 and solid.count("Refrigerator") == len(plates["Refrigerator"])

@@ -26,11 +26,11 @@ from threadpoolctl import threadpool_limits
 
 from artiaug.asset import Asset
 from artiaug.card import ReferenceCounts
-from artiaug.compose import Layout, PieceField, compose, layout, piece_field, scaling_displacements
+from artiaug.compose import Layout, PieceField, compose, layout, parent_part, piece_field, scaling_displacements
 from artiaug.correct import Corrector
 from artiaug.deform.fit import FlipCheck, triangle_quality
 from artiaug.errors import ArtiaugError
-from artiaug.fidelity import FormLimits, joint_gaps, part_distortion
+from artiaug.fidelity import FormLimits, WireRange, asset_wire_form, joint_gaps, part_distortion, wire_form
 from artiaug.io.dataset import load_object
 from artiaug.io.export import write_asset
 from artiaug.io.paths import keep_apart
@@ -79,12 +79,16 @@ class SampleRecord:
         range_kept: joint -> the width of its final range over the reference's (trimmed) range.
         apd: the accepted (or last) version's average penetration depth over the sweep, as a share
             of the diagonal (see :attr:`artiaug.validate.AssetReport.apd`).
-        redraws: codes drawn again because they inverted a piece; ``shrink`` the factor (1: none)
-            the last draw's deformation was scaled by when every redraw did.
+        redraws: codes drawn again because they inverted a piece or put a wire out of proportion
+            (:meth:`Generator.rejects`); ``shrink`` the factor (1: none) the last draw's deformation was
+            scaled by when every redraw did.
         distortion: top link of each moving part -> what of its deformation no affine map explains
             (bends, kinks), a share of the part's diagonal (:func:`artiaug.fidelity.part_distortion`).
         gaps: revolute joint -> how much farther its child lies from the joint's axis than in the
             reference, a share of the diagonal (:func:`artiaug.fidelity.joint_gaps`).
+        wires: top link of each wire-like part -> its proportions (``size`` against its parent's,
+            ``aspect``: :func:`artiaug.fidelity.wire_form`), whether they are ``within`` the shots'
+            range (:attr:`Generator.wires`), its ``distortion`` and its joint's ``gap`` (as above).
         code: the (P,) parameters θ of the version kept (see :meth:`Generator.displace`).
         joints: every movable joint of it: name, type and limits (radians or metres).
         bbox: its visual bounding box at rest, ``[[x, y, z], [x, y, z]]``, metres.
@@ -115,6 +119,7 @@ class SampleRecord:
     path: str
     distortion: dict[str, float] = field(default_factory=dict)
     gaps: dict[str, float] = field(default_factory=dict)
+    wires: dict[str, dict] = field(default_factory=dict)
     code: list[float] = field(default_factory=list)
     joints: list[dict] = field(default_factory=list)
     bbox: list[list[float]] = field(default_factory=list)
@@ -174,7 +179,11 @@ class Draw:
 class Generator:
     """Draws samples of one reference in one mode: ``synchronized`` (global codes through S_m),
     ``independent`` (each piece its own code, fitted piece by piece) or ``scaling`` (random
-    per-link anisotropic scaling in [0.8, 1.25] per axis, the usual baseline)."""
+    per-link anisotropic scaling in [0.8, 1.25] per axis, the usual baseline).
+
+    ``wires`` holds, for each wire-like part (:func:`~artiaug.compose.wire_like`) of a field's mode, the
+    range of proportions (:func:`~artiaug.fidelity.wire_form`) of the reference and of its
+    reconstructions of the shots: a draw outside it is drawn again, as one that flips a triangle."""
 
     reference: Reference | None
     lay: Layout
@@ -182,6 +191,7 @@ class Generator:
     mode: str
     piece_models: list[tuple[np.ndarray, CodeModel]] = field(default_factory=list)
     checked: list[FlipCheck] = field(default_factory=list)
+    wires: dict[int, WireRange] = field(default_factory=dict)
 
     @classmethod
     def build(cls, lay: Layout, reference: Reference | None, mode: str, settings: Settings) -> Generator:
@@ -198,8 +208,13 @@ class Generator:
             return cls(None, lay, None, mode, checked=checked)
         assert reference is not None
         field_ = piece_field(lay, reference.cages_metres(), reference.faces, settings.blend, settings.hinge,
-                             carried=reference.carried())
+                             carried=reference.carried(), wire=settings.wire, plate=settings.plate)
         gen = cls(reference, lay, field_, mode, checked=checked)
+        if settings.wire:
+            shots = [[np.zeros_like(pp.points) for pp in lay.parts]]
+            shots += [field_.displacements(reference.offsets(y)) for y in reference.y]
+            for c in (c for c, pp in enumerate(lay.parts) if pp.wire and parent_part(lay, c) is not None):
+                gen.wires[c] = WireRange.of(np.stack([gen.wire_forms(d)[c] for d in shots]))
         if mode == "independent":
             metric = reference.metric_bases()
             for m in range(len(reference.scales)):
@@ -251,19 +266,19 @@ class Generator:
         return Draw(theta, self.displace(theta), limits)
 
     def draw_valid(self, rng: np.random.Generator, redraws: int) -> tuple[Draw, int, float]:
-        """A draw that flips no well-shaped triangle: up to ``redraws`` new draws, then the last
-        one's deformation (and its change of limits) halved until it flips none; the
-        deformation is linear in the parameters, and zero parameters are the reference.
+        """A draw that :meth:`rejects` nothing of (no flipped triangle, wires in proportion): up to
+        ``redraws`` new draws, then the last one's deformation (and its change of limits) halved until
+        it passes; the deformation is linear in the parameters, and zero parameters are the reference.
 
         Returns the draw, the redraws made and the scale kept.
         """
         drawn = self.draw(rng)
         tries = 0
-        while self.inverted(drawn.displacements) and tries < redraws:
+        while self.rejects(drawn.displacements) and tries < redraws:
             tries += 1
             drawn = self.draw(rng)
         scale = 1.0
-        while self.inverted([d * scale for d in drawn.displacements]) and scale > 1e-3:
+        while self.rejects([d * scale for d in drawn.displacements]) and scale > 1e-3:
             scale /= 2
         if scale == 1.0:
             return drawn, tries, scale
@@ -280,6 +295,24 @@ class Generator:
         """
         return sum(check.count(pp.points + disp)
                    for pp, disp, check in zip(self.lay.parts, displacements, self.checked, strict=True))
+
+    def wire_forms(self, displacements: list[np.ndarray]) -> dict[int, np.ndarray]:
+        """Each wire-like part (with a parent) -> its (2,) proportions (:func:`~artiaug.fidelity.wire_form`)
+        under per-part ``displacements``, metres."""
+        def visuals(p: int) -> np.ndarray:
+            pp = self.lay.parts[p]
+            return np.concatenate([(pp.points + displacements[p])[rows] for rows in pp.visual_rows.values()])
+
+        return {c: wire_form(visuals(c), visuals(up)) for c, pp in enumerate(self.lay.parts)
+                if pp.wire and (up := parent_part(self.lay, c)) is not None and pp.visual_rows}
+
+    def rejects(self, displacements: list[np.ndarray]) -> bool:
+        """Whether a draw must be drawn again: it flips a well-shaped triangle (:meth:`inverted`) or gives a
+        wire-like part proportions outside its range (:attr:`wires`)."""
+        if self.inverted(displacements):
+            return True
+        forms = self.wire_forms(displacements) if self.wires else {}
+        return any(not self.wires[c].holds(form) for c, form in forms.items() if c in self.wires)
 
 
 def reference_layout(work: Path, object_id: str, folder: Path, axis_span: float = 0.0) -> Layout:
@@ -424,7 +457,7 @@ class ReferenceState:
         if self.corrector is None:
             self.corrector = Corrector.build(self.lay, self.gen.displace, self.gen.params, settings.validate,
                                              self.thickness, settings.correct, self.memory,
-                                             lambda theta: not self.gen.inverted(self.gen.displace(theta)),
+                                             lambda theta: not self.gen.rejects(self.gen.displace(theta)),
                                              settings.unturn)
         return self.corrector
 
@@ -501,7 +534,7 @@ def attempt(ref: ReferenceState, index: int, name: str, out: Path, settings: Set
                       "excess_after": fixed.excess[1], "chamfer": correction.get("chamfer", 0.0),
                       "seconds": fixed.seconds + correction.get("seconds", 0.0), "polish": polish,
                       "taken": correction.get("taken", False), "margins": [*correction.get("margins", []), margin]}
-        if np.array_equal(fixed.params, params) or gen.inverted(displacements):
+        if np.array_equal(fixed.params, params) or gen.rejects(displacements):
             return
         t = time.perf_counter()
         corrected, corrected_pieces = compose(lay, displacements, ref.thickness, name=label, limits=fixed.limits,
@@ -555,6 +588,7 @@ def attempt(ref: ReferenceState, index: int, name: str, out: Path, settings: Set
                         bool(correction), correction, {n: r["given_up"] for n, r in trimmed.items()},
                         range_kept(lay.asset, limits), apd, composed,
                         seconds[0], seconds[1], seconds[2], str(final), distortion, gaps,
+                        wire_record(ref, asset, distortion, gaps),
                         [float(v) for v in params],
                         [{"name": j.name, "type": j.type, "lower": float(j.lower), "upper": float(j.upper)}
                          for j in asset.movable_joints()],
@@ -592,6 +626,19 @@ def reference_state(work: Path, ref_id: str, folder: Path, mode: str, settings: 
                  for member, y in zip(reference.members, reference.y, strict=True) if member != ref_id]
         form = FormLimits.of(lay.asset, shots, settings.validate.tolerance)
     return ReferenceState(lay, gen, thickness, starts, memory, form)
+
+
+def wire_record(ref: ReferenceState, asset: Asset, distortion: dict[str, float], gaps: dict[str, float]
+                ) -> dict[str, dict]:
+    """:attr:`SampleRecord.wires` of ``asset``, a sample of ``ref`` with part ``distortion`` and joint ``gaps``."""
+    out = {}
+    for c, allowed in ref.gen.wires.items():
+        part, up = ref.lay.parts[c].part, parent_part(ref.lay, c)
+        assert up is not None  # a wire's range is kept only where it has a parent (Generator.build)
+        form = asset_wire_form(asset, part.links, ref.lay.parts[up].part.links)
+        out[part.top] = {"size": float(form[0]), "aspect": float(form[1]), "within": allowed.holds(form),
+                         "distortion": distortion.get(part.top, 0.0), "gap": gaps.get(str(part.joint), 0.0)}
+    return out
 
 
 def piece_thickness(settings: Settings, reference: Asset) -> float:

@@ -129,7 +129,7 @@ class TransferPhysics:
             thickness = piece_thickness(settings, lay.asset)
             lay, _ = trimmed_layout(lay, thickness, settings.validate)
             shots[shot] = ShotPhysics.build(lay, thickness, settings.validate, settings.blend, settings.hinge,
-                                            settings.unturn)
+                                            settings.unturn, settings.wire)
         return cls(shots, transfers)
 
     def __call__(self, bases: np.ndarray, z: np.ndarray) -> tuple[float, np.ndarray]:
@@ -248,10 +248,13 @@ def train_shots(work: Path, shots: list[str], settings: Settings, device: str = 
                 progress: EpochProgress | None = None) -> dict | None:
     """Fine-tune the shipped bases on the shots unless ``bases.pt`` already is that (the work folder's
     ``train.json`` is :func:`~artiaug.io.workfolder.current` for the shots, the decomposition, the
-    ``[train]`` settings and the seed); the record, or ``None``."""
+    ``[train]`` settings and the seed, and, with the physics term, how samples are composed); the record,
+    or ``None``."""
 
     decomposed = read_decompose(work).fingerprint
-    fingerprint = digest(shots, decomposed, asdict(settings.train), settings.seed, TRAIN_VERSION)
+    composed = ([settings.blend, settings.hinge, settings.axis_span, settings.unturn, settings.wire,
+                 asdict(settings.validate)] if settings.train.physics else [])
+    fingerprint = digest(shots, decomposed, asdict(settings.train), settings.seed, TRAIN_VERSION, *composed)
     if current(work / TRAIN_FILE, fingerprint, [work / MODEL_FILE]) is not None:
         return None
     config = replace(FINE_TUNE, epochs=settings.train.epochs, lr=settings.train.lr, seed=settings.seed,
