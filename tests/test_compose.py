@@ -432,6 +432,21 @@ def _pail_field(tmp_path, wire: bool):
     return lay, cages, piece_field(lay, cages, fit_cage(pieces[0]).faces, hinge=0.05, wire=wire)
 
 
+def _moves_affine_cages_exactly(field, lay, cages: np.ndarray, c: int) -> None:
+    """Every cage on one affine map moves every point of part ``c`` by that map exactly."""
+    a, t = np.array([[1.1, 0.05, 0.0], [0.0, 0.95, 0.1], [0.02, 0.0, 1.05]]), np.array([0.01, 0.0, -0.02])
+    exact = field.displacements(cages @ a.T + t - cages)[c]
+    np.testing.assert_allclose(lay.parts[c].points + exact, lay.parts[c].points @ a.T + t, atol=1e-9)
+
+
+def _away_from_hinge(pp, share: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The rows of part ``pp`` its parent leads nothing of (hinge ``share`` 0; its pivot left out) and their
+    affine design ``[x, y, z, 1]``."""
+    free = share == 0
+    free[pp.origin_rows[pp.part.top]] = False
+    return free, np.c_[pp.points, np.ones(len(pp.points))][free]
+
+
 def test_a_wire_handle_is_told_from_lids_blades_and_doors(tmp_path):
     pail = load_object(_pail(tmp_path / "pail"))
     hinge = load_object(write_hinge(tmp_path / "hinge"))
@@ -459,14 +474,9 @@ def test_a_wire_handle_keeps_its_form_where_its_pieces_fields_would_wave_it(tmp_
         assert bool(field.stiff) == wire
         everything = field.displacements(waves)
         moved[wire] = everything[c]
-        a = np.array([[1.1, 0.05, 0.0], [0.0, 0.95, 0.1], [0.02, 0.0, 1.05]])
-        exact = field.displacements(cages @ a.T + [0.01, 0.0, -0.02] - cages)[c]
-        np.testing.assert_allclose(lay.parts[c].points + exact, lay.parts[c].points @ a.T + [0.01, 0.0, -0.02],
-                                   atol=1e-9)
+        _moves_affine_cages_exactly(field, lay, cages, c)
     pp, share = lay.parts[c], field.hinges[0].share
-    free = share == 0
-    free[pp.origin_rows["handle"]] = False
-    design = np.c_[pp.points, np.ones(len(pp.points))][free]
+    free, design = _away_from_hinge(pp, share)
 
     def unexplained(d):  # what of the displacement of the rows away from the ears no affine map explains
         return np.abs(d[free] - design @ np.linalg.lstsq(design, d[free], rcond=None)[0]).max()
@@ -508,14 +518,9 @@ def test_a_plate_keeps_flat_where_its_pieces_fields_would_bow_it(tmp_path):
     for plate in (False, True):
         field = piece_field(lay, cages, fit_cage(pieces[0]).faces, hinge=0.05, plate=plate)
         moved[plate] = field.displacements(waves)[c]
-        a = np.array([[1.1, 0.05, 0.0], [0.0, 0.95, 0.1], [0.02, 0.0, 1.05]])
-        exact = field.displacements(cages @ a.T + [0.01, 0.0, -0.02] - cages)[c]
-        np.testing.assert_allclose(lay.parts[c].points + exact, lay.parts[c].points @ a.T + [0.01, 0.0, -0.02],
-                                   atol=1e-9)
+        _moves_affine_cages_exactly(field, lay, cages, c)
     pp, share = lay.parts[c], field.hinges[0].share
-    free = share == 0
-    free[pp.origin_rows["lid"]] = False
-    design = np.c_[pp.points, np.ones(len(pp.points))][free]
+    free, design = _away_from_hinge(pp, share)
 
     def bow(d):  # what of the displacement across the plane no affine map explains, away from the hinge
         up = d[free] @ normal
