@@ -13,7 +13,8 @@ convex pieces, with
   field takes it (parts stay attached); a sliding part that sits in a slot of
   its parent keeps its fit in it (:class:`Slot`); a revolute axis keeps its direction,
   or, where the layout holds its two axis points (a handle between its ears),
-  runs through where the parent's field took them, the joint's origin on that line,
+  runs along where the parent's field took them, and where both sit on the parent,
+  through them, the joint's origin on that line,
 - prismatic travel scaled with the child part's extent along its axis,
 - optionally, a revolute child that the deformation turned about its hinge turned
   back to its reference's rest angle (:func:`hinge_turns`),
@@ -61,7 +62,10 @@ class PartPoints:
         axis_rows: joint name -> the rows of two points on the axis of a child's revolute joint, at
             either end of the child's extent along it (where a handle's ends sit in their ears, a
             lid's hinge edge ends); the part's field carries them, and the sample's axis runs
-            through them (see :func:`layout`).
+            along them (see :func:`layout`).
+        seated: the joints of ``axis_rows`` both of whose points sit on this part (within
+            :data:`AXIS_SEAT` of its pieces: a handle's ears, a lid's hinge edge, not a faucet lever's
+            top, out in the air): the sample's axis runs through them, its joint origin on that line.
         planar: (link, visual index) -> (N, 3) ``[u, v, 1]``, the in-plane coordinates of the rest
             vertices of each visual that is planar at rest (see :func:`planar_design`).
         anchor_rows: top link name -> row of the anchor of a prismatic part (the centre of its
@@ -85,6 +89,14 @@ class PartPoints:
     slots: dict[str, list[Slot]] = field(default_factory=dict)
     wire: bool = False
     plate: np.ndarray | None = None
+    seated: frozenset[str] = frozenset()
+
+
+AXIS_SEAT = 0.1
+"""An end of a child's hinge axis sits on its parent where it lies within this share of the object's diagonal
+of one of the parent's pieces (on the shared objects' shots: at most 0.047 for a bucket's ears, a lid's or
+a door's hinge ends, and 0.13 to 0.29 for the top of a faucet's lever, whose field there the parent's
+pieces only extrapolate)."""
 
 
 WIRE_RADIUS = 0.08
@@ -331,12 +343,15 @@ def layout(asset: Asset, pieces: list[Hull], piece_link: list[str], axis_span: f
             chunks.append(frames[name][:3, 3][None])
             origin_rows[name] = row
             row += 1
+        seated = set()
         for c in part.children:
             ends = _axis_ends(asset, tree[c], frames, axis_span) if axis_span > 0 else None
             if ends is not None:
                 chunks.append(ends)
                 axis_rows[str(tree[c].joint)] = (row, row + 1)
                 row += 2
+                if piece_rows and _sits(ends, [pieces[m] for m in piece_rows], AXIS_SEAT * asset.bbox_diagonal()):
+                    seated.add(str(tree[c].joint))
         anchor_rows, anchors, slots = {}, {}, {}
         for sliding in [part, *(tree[c] for c in part.children)]:
             anchor = _anchor(asset, sliding)
@@ -362,8 +377,14 @@ def layout(asset: Asset, pieces: list[Hull], piece_link: list[str], axis_span: f
         wire = part.joint is not None and wire_like(asset, part)
         out.append(PartPoints(part, np.concatenate(chunks), visual_rows, piece_rows, origin_rows, axis_rows,
                               planar, anchor_rows, {t: s for t, s in slots.items() if s}, wire,
-                              None if wire else plate_normal(asset, part)))
+                              None if wire else plate_normal(asset, part), frozenset(seated)))
     return Layout(asset, pieces, list(piece_link), out, frames)
+
+
+def _sits(points: np.ndarray, hulls: list[Hull], reach: float) -> bool:
+    """Whether every one of (K, 3) ``points`` lies within ``reach`` metres of one of ``hulls``."""
+    outside = np.stack([np.maximum(signed_distance_bound(points, plane_equations(h)), 0.0) for h in hulls], axis=1)
+    return bool((outside.min(axis=1) <= reach).all())
 
 
 def _anchor(asset: Asset, part: Part) -> np.ndarray | None:
@@ -563,8 +584,10 @@ def compose(lay: Layout, displacements: list[np.ndarray], min_thickness: float =
     pieces: list[Hull | None] = [None] * len(lay.pieces)
     origin: dict[str, np.ndarray] = {}
     axes: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    seated = set()
     for pp, disp in zip(lay.parts, moved, strict=True):
         new = pp.points + disp
+        seated |= pp.seated
         for joint_name, (a, b) in pp.axis_rows.items():
             axes[joint_name] = (new[a], new[b])
         for link_name in pp.part.links:
@@ -585,7 +608,7 @@ def compose(lay: Layout, displacements: list[np.ndarray], min_thickness: float =
             pieces[m] = (convex_hull(new[rows], min_thickness) if visuals
                          else Hull(thickened(new[rows], min_thickness), np.zeros((0, 3), dtype=np.int64)))
     for joint in asset.joints:
-        ends = axes.get(joint.name)
+        ends = axes.get(joint.name) if joint.name in seated else None
         if ends is not None and np.linalg.norm(ends[1] - ends[0]) > 1e-12:  # the pivot onto the line through them
             u = (ends[1] - ends[0]) / np.linalg.norm(ends[1] - ends[0])
             origin[joint.child] = ends[0] + u * ((origin[joint.child] - ends[0]) @ u)

@@ -303,6 +303,25 @@ def test_a_hinge_axis_runs_through_where_the_parent_took_its_two_ends(tmp_path):
             assert np.linalg.norm(np.cross(off, turned / np.linalg.norm(turned)), axis=1).max() < 1e-9
 
 
+def test_a_hinge_axis_with_an_end_out_in_the_air_keeps_its_pivot(tmp_path):
+    """A lever far longer along its hinge than its base (a faucet's lever, its top out in the air, where the
+    base's field only extrapolates): its axis follows the two moved ends in direction only, and its joint
+    origin stays where its pivot was seated."""
+    asset = load_object(write_hinge(tmp_path / "lever", HINGE_URDF.replace('scale="0.1 0.02 0.1"',
+                                                                          'scale="0.1 0.02 0.6"')))
+    pieces, owner = one_piece_per_visual(asset)
+    lay = layout(asset, pieces, owner, axis_span=0.25)
+    body = lay.part_of("body")
+    assert "hinge" in lay.parts[body].axis_rows and "hinge" not in lay.parts[body].seated
+    axis = asset.link_transforms()["lid"][:3, :3] @ asset.joint("hinge").axis
+    moved = [np.zeros_like(pp.points) for pp in lay.parts]
+    step = 0.01 * np.cross(axis, [1.0, 0.0, 0.0])
+    moved[body][lay.parts[body].origin_rows["lid"]] += step  # the pivot off the line through the ends
+    again, _ = compose(lay, moved)
+    np.testing.assert_allclose(again.link_transforms()["lid"][:3, 3], asset.link_transforms()["lid"][:3, 3] + step,
+                               atol=1e-12)
+
+
 def test_a_child_turned_about_its_hinge_is_turned_back_to_its_rest_angle(tmp_path):
     """A field that turns the lid 0.4 rad about its hinge (and the body a little less) gives a sample
     that, at joint value q, shows the lid as the reference shows it at q + 0.4 - 0.1. Turned back,
