@@ -83,6 +83,8 @@ bench: venv
 	$(BIN)/python benchmarks/bench_categories.py --data $(SHARED) --out benchmarks/results/categories.json
 	cp work/bench-categories/Bucket/out/contact_sheets/100431.png docs/images/bucket-100431.png
 	cp work/bench-categories/Laptop/out/contact_sheets/10239.png docs/images/laptop-10239.png
+	cp "work/bench-categories/StorageFurniture-(demo)/out/contact_sheets/storagefurniture_001.png" \
+	  docs/images/storagefurniture-demo-001.png
 	# wire handles, on the Bucket work folder bench_categories.py leaves
 	$(BIN)/python benchmarks/bench_wire.py --data $(SHARED) --out benchmarks/results/wire.json \
 	  --figure docs/images/wire-bucket.png
