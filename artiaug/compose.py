@@ -309,8 +309,11 @@ def layout(asset: Asset, pieces: list[Hull], piece_link: list[str], axis_span: f
     of their bounding-box diagonal along its axis (a bucket handle between its ears, a lid along
     its hinge; not a scissor blade, thin along its screw) gets two axis points at the ends of
     that span, carried by the parent part's field (``axis_rows``): a sample's axis then runs
-    through where the parent took them, so the child stays seated at both ends however the
-    parent was deformed.
+    along where the parent took them and, where both sit on the parent (``seated``), through
+    them, so the child stays seated at both ends however the parent was deformed.
+
+    Each moving part is looked at once for being wire-like (:func:`wire_like`, ``wire``) and any
+    part, where it is not, for being plate-like (:func:`plate_normal`, ``plate``).
 
     A prismatic child part is attached where it sits, not at its joint's origin: its anchor (the
     centre of its visuals at rest) is a point of the child and of its parent (``anchor_rows``).
