@@ -384,10 +384,14 @@ def layout(asset: Asset, pieces: list[Hull], piece_link: list[str], axis_span: f
     return Layout(asset, pieces, list(piece_link), out, frames)
 
 
+def outside(points: np.ndarray, hulls: list[Hull]) -> np.ndarray:
+    """(N, H) the distance bound (metres) of each of (N, 3) ``points`` outside each of ``hulls``, 0 inside."""
+    return np.stack([np.maximum(signed_distance_bound(points, plane_equations(h)), 0.0) for h in hulls], axis=1)
+
+
 def _sits(points: np.ndarray, hulls: list[Hull], reach: float) -> bool:
     """Whether every one of (K, 3) ``points`` lies within ``reach`` metres of one of ``hulls``."""
-    outside = np.stack([np.maximum(signed_distance_bound(points, plane_equations(h)), 0.0) for h in hulls], axis=1)
-    return bool((outside.min(axis=1) <= reach).all())
+    return bool((outside(points, hulls).min(axis=1) <= reach).all())
 
 
 def _anchor(asset: Asset, part: Part) -> np.ndarray | None:
@@ -822,7 +826,7 @@ def blend_weights(points: np.ndarray, pieces: list[Hull], width: float) -> np.nd
     """
     if not pieces:
         return np.zeros((len(points), 0))
-    dist = np.stack([np.maximum(signed_distance_bound(points, plane_equations(h)), 0.0) for h in pieces], axis=1)
+    dist = outside(points, pieces)
     w = np.exp(-(((dist - dist.min(axis=1, keepdims=True)) / max(width, 1e-12)) ** 2))
     w[w < 1e-6] = 0.0
     return w / w.sum(axis=1, keepdims=True)
@@ -873,8 +877,7 @@ def hinge_share(lay: Layout, child: int, radius: float) -> np.ndarray:
     axis = axis / np.linalg.norm(axis)
     rel = pp.points - frame[:3, 3]
     off_axis = np.linalg.norm(rel - np.outer(rel @ axis, axis), axis=1)
-    near = np.min(np.stack([np.maximum(signed_distance_bound(pp.points, plane_equations(h)), 0.0)
-                            for h in parent_pieces], axis=1), axis=1)
+    near = outside(pp.points, parent_pieces).min(axis=1)
     share = np.exp(-(off_axis / radius) ** 2 - (near / radius) ** 2)
     share[share < 1e-6] = 0.0
     share[pp.origin_rows[pp.part.top]] = 0.0

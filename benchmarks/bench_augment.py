@@ -32,45 +32,24 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from harness import machine, parser, peak_rss_mb
+from harness import appearance, machine, parser, peak_rss_mb, quantiles
 
-from artiaug.io.dataset import load_object
-from artiaug.render import colour_change, part_colours, textured_materials
 from artiaug.settings import load_settings
 from artiaug.stages.augment import augment
 from artiaug.validate.mjcf_check import load_mjcf
 from artiaug.validate.sapien_check import load_sapien
 
-
-def _quantiles(values: list[float]) -> dict[str, float]:
-    """Median, 95th percentile and maximum of ``values`` (each sample's worst part distortion or joint
-    gap, a share of the part's or the object's diagonal: :mod:`artiaug.fidelity`)."""
-    if not values:
-        return {}
-    return {"median": round(float(np.median(values)), 5), "p95": round(float(np.percentile(values, 95)), 5),
-            "max": round(float(np.max(values)), 5)}
-
-
 COLOUR_TOLERANCE = 10.0
 """Largest change of a link's mean colour (of 255) counted as looking like the reference."""
 
 
-def _appearance(data: Path, samples: list[dict]) -> dict:
-    """The appearance check of every accepted sample in ``samples`` (its record, its folder in ``path``)
-    against its reference in ``data``: the distribution of the colour change, the share within
-    :data:`COLOUR_TOLERANCE`, the samples beyond it and those missing a texture."""
-    references: dict[str, tuple] = {}
-    change, missing = {}, []
-    for s in (s for s in samples if s["passed"]):
-        if s["reference"] not in references:
-            reference = load_object(data / s["reference"])
-            references[s["reference"]] = (part_colours(reference), textured_materials(reference))
-        colours, textured = references[s["reference"]]
-        sample = load_object(Path(s["path"]))
-        change[s["name"]] = round(colour_change(colours, sample), 2)
-        if not textured <= textured_materials(sample):
-            missing.append(s["name"])
-    return {"colour_change": _quantiles(list(change.values())),
+def _appearance(data: Path, run: Path, samples: list[dict]) -> dict:
+    """The appearance check of every accepted sample in ``samples`` (``harness.appearance``): the distribution
+    of the colour change, the share within :data:`COLOUR_TOLERANCE`, the samples beyond it and those missing
+    a texture."""
+    raw, missing = appearance(data, run, samples)
+    change = {name: round(value, 2) for name, value in raw.items()}
+    return {"colour_change": quantiles(list(change.values())),
             "within_tolerance": round(float(np.mean([v <= COLOUR_TOLERANCE for v in change.values()])), 3),
             "beyond_tolerance": {k: v for k, v in change.items() if v > COLOUR_TOLERANCE},
             "texture_missing": missing}
@@ -82,8 +61,8 @@ def _wires(samples: list[dict]) -> dict:
     wires = [w for s in samples if s["passed"] for w in s.get("wires", {}).values()]
     if not wires:
         return {}
-    return {"parts": len(wires), "distortion": _quantiles([w["distortion"] for w in wires]),
-            "gap": _quantiles([w["gap"] for w in wires]),
+    return {"parts": len(wires), "distortion": quantiles([w["distortion"] for w in wires]),
+            "gap": quantiles([w["gap"] for w in wires]),
             "within_range": round(float(np.mean([w["within"] for w in wires])), 3)}
 
 
@@ -102,7 +81,7 @@ def main() -> None:
         total = time.perf_counter() - start
         samples = json.loads((Path(tmp) / "out" / "report.json").read_text())["samples"]
         textured = sum(any((Path(s["path"]) / "images").glob("*")) for s in samples if s["passed"])
-        appearance = _appearance(args.data, samples)
+        appearance = _appearance(args.data, Path(tmp) / "out", samples)
         if args.sheets:
             args.sheets.mkdir(parents=True, exist_ok=True)
             for sheet in summary.sheets:
@@ -135,7 +114,7 @@ def main() -> None:
         "first_try_share": round(summary.first_try / max(summary.attempted, 1), 3),
         "rejected_by": summary.reasons,
         "passed_with_textures": textured,
-        "fidelity_accepted": {key: _quantiles([max(s[key].values(), default=0.0) for s in samples if s["passed"]])
+        "fidelity_accepted": {key: quantiles([max(s[key].values(), default=0.0) for s in samples if s["passed"]])
                               for key in ("distortion", "gaps")},
         "wires_accepted": _wires(samples),
         "appearance_accepted": appearance,

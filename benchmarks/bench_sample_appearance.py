@@ -17,10 +17,7 @@ import os
 from pathlib import Path
 
 import numpy as np
-from harness import machine
-
-from artiaug.io.dataset import load_object
-from artiaug.render import colour_change, part_colours, textured_materials
+from harness import appearance, machine
 
 
 def main() -> None:
@@ -32,20 +29,8 @@ def main() -> None:
     for run in args.runs:
         report = json.loads((run / "report.json").read_text())
         data = Path(json.loads((run / "settings.json").read_text())["data"])  # resolved when it ran
-        references: dict[str, tuple] = {}
-        worst, missing = [], []
-        for s in report["samples"]:
-            if not s["passed"]:
-                continue
-            ref_id = s["reference"]
-            if ref_id not in references:
-                reference = load_object(data / ref_id)
-                references[ref_id] = (part_colours(reference), textured_materials(reference))
-            colours, textured = references[ref_id]
-            sample = load_object(run / s["name"])  # an accepted sample's folder
-            worst.append(colour_change(colours, sample))
-            if not textured <= textured_materials(sample):
-                missing.append(s["name"])
+        change, missing = appearance(data, run, report["samples"])
+        worst = list(change.values())
         values = np.array(worst) if worst else np.zeros(1)
         result["runs"][run.name if run.name != "out" else run.parent.name] = {
             "accepted": len(worst), "colour_difference_median": round(float(np.median(values)), 2),

@@ -22,7 +22,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from harness import machine, parser
+from harness import machine, parser, quantiles
 
 from artiaug.compose import compose, parent_part
 from artiaug.fidelity import asset_wire_form, joint_gaps, part_distortion
@@ -33,11 +33,6 @@ from artiaug.stages.sample import reference_state
 
 SEED = 1
 """The draws' seed: one that played no part in any choice."""
-
-
-def _quantiles(values: list[float]) -> dict[str, float]:
-    return {"median": round(float(np.median(values)), 5), "p95": round(float(np.quantile(values, 0.95)), 5),
-            "max": round(float(np.max(values)), 5)}
 
 
 def main() -> None:
@@ -78,8 +73,8 @@ def main() -> None:
                 measures["gap"].append(joint_gaps(st.lay.asset, asset).get(str(part.joint), 0.0))
                 measures["within"].append(allowed.holds(asset_wire_form(asset, part.links, up.links)))
                 assets.append(asset)
-            record["on" if wire else "off"] = {"distortion": _quantiles(measures["distortion"]),
-                                               "gap": _quantiles(measures["gap"]),
+            record["on" if wire else "off"] = {"distortion": quantiles(measures["distortion"]),
+                                               "gap": quantiles(measures["gap"]),
                                                "within_range": round(float(np.mean(measures["within"])), 3)}
             pictures[wire] = assets[:args.columns]
         result["references"][ref] = {"wire": part.top, **record}
