@@ -55,6 +55,34 @@ def test_negative_indices_count_back_from_their_own_line_and_tabs_separate(tmp_p
         read_obj(path, tmp_path)
 
 
+
+def test_triangles_read_as_one_block_and_other_faces_one_by_one_keep_the_file_order(tmp_path: Path):
+    path = tmp_path / "mixed.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nvt 0 0\nvt 1 0\nvt 0 1\nvn 0 0 1\nusemtl a\n"
+                    "f 1/1/1 2/2/1 3/3/1\n"            # a triangle like the first: the block
+                    "f 1/1/1 3/3/1 4/1/1 2/2/1\n"      # a quad: one by one, two triangles
+                    "usemtl b\nf -4/-3/-1 -2/-1/-1 -1/-2/-1\n"  # counting back: one by one
+                    "f 2/2/1  3/3/1\t4/1/1\n")         # the block again, any whitespace between corners
+    mesh = read_obj(path, tmp_path)
+    np.testing.assert_array_equal(mesh.faces, [[0, 1, 2], [0, 2, 3], [0, 3, 1], [0, 2, 3], [1, 2, 3]])
+    np.testing.assert_array_equal(mesh.face_uvs, [[0, 1, 2], [0, 2, 0], [0, 0, 1], [0, 2, 1], [1, 2, 0]])
+    np.testing.assert_array_equal(mesh.face_normals, np.zeros((5, 3)))
+    np.testing.assert_array_equal(mesh.face_materials, [0, 0, 0, 1, 1])
+
+
+@pytest.mark.parametrize(("faces", "message"), [
+    ("f 1/1 2/1 3/1\nf 1/1 2/0 3/1\n", "texture coordinate 0, which does not exist"),
+    ("f 1/1 2/1 3/1\nf 1/1 2/1 3/2\n", "texture coordinate 2, which does not exist"),
+    ("f 1/1 2/1 3/1\nf /1 2/1 3/1\n", "no vertex index"),
+    ("f 1 2 3\nf 1 2\n", "at least three vertices"),
+])
+def test_a_bad_face_index_is_refused_in_a_block_or_alone(tmp_path: Path, faces: str, message: str):
+    path = tmp_path / "bad.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\n" + faces)
+    with pytest.raises(MeshError, match=message):
+        read_obj(path, tmp_path)
+
+
 def test_a_texture_name_with_spaces_or_options_is_found_and_one_that_is_not_an_image_dropped(tmp_path: Path,
                                                                                                 caplog):
     from PIL import Image

@@ -11,7 +11,12 @@ smoothing groups are dropped (no simulator uses them).
 
 from __future__ import annotations
 
+import itertools
 import logging
+import re
+import warnings
+from array import array
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -40,9 +45,9 @@ def read_obj(path: Path, root: Path) -> SurfaceMesh:
     except OSError as exc:
         raise MeshError(f"cannot read mesh: {exc.strerror}", path=path) from exc
     verts: list[str] = []
-    uvs: list[list[str]] = []
+    uvs: list[str] = []
     normals: list[str] = []
-    faces: list[tuple[list[str], int, tuple[int, int, int]]] = []
+    faces = _Faces()
     mtllibs: list[str] = []
     material_names: list[str] = []
     material_index: dict[str, int] = {}
@@ -53,23 +58,19 @@ def read_obj(path: Path, root: Path) -> SurfaceMesh:
             continue
         key, *more = line.split(None, 1)  # any whitespace separates, tabs included
         rest = more[0] if more else ""
-        if key == "v":
+        if key == "f":
+            faces.add(rest, current, lineno, (len(verts), len(uvs), len(normals)))
+        elif key == "v":
             parts = rest.split()
             if len(parts) < 3:
                 raise MeshError("vertex needs three coordinates", path=path, element=f"line {lineno}",
                                 fix="fix or re-export the mesh")
-            verts.append(" ".join(parts[:3]))
+            verts.append(rest if len(parts) == 3 else " ".join(parts[:3]))
         elif key == "vt":
             parts = rest.split()
-            uvs.append([*parts, "0", "0"][:2])
+            uvs.append(" ".join([*parts, "0", "0"][:2]))
         elif key == "vn":
             normals.append(rest)
-        elif key == "f":
-            tokens = rest.split()
-            if len(tokens) < 3:
-                raise MeshError("face needs at least three vertices", path=path, element=f"line {lineno}",
-                                fix="fix or re-export the mesh")
-            faces.append((tokens, current, (len(verts), len(uvs), len(normals))))  # a negative index counts back
         elif key == "usemtl":
             name = rest.strip()
             if name not in material_index:
@@ -78,20 +79,18 @@ def read_obj(path: Path, root: Path) -> SurfaceMesh:
             current = material_index[name]
         elif key == "mtllib":
             mtllibs.append(rest.strip())
-    if not verts or not faces:
+    if not verts or not faces.rests:
         raise MeshError("mesh has no vertices or no faces", path=path,
                         fix="remove the <visual>/<collision> that names it or export the mesh again")
     try:
-        v = np.array(" ".join(verts).split(), dtype=np.float64).reshape(-1, 3)
-        vt = np.array(uvs, dtype=np.float64).reshape(-1, 2)
-        vn = np.array(" ".join(normals).split(), dtype=np.float64).reshape(-1, 3)
+        v, vt, vn = (_numbers(lines, width) for lines, width in ((verts, 3), (uvs, 2), (normals, 3)))
     except ValueError as exc:
         raise MeshError(f"unreadable number ({exc})", path=path, fix="fix or re-export the mesh") from exc
     if not np.isfinite(v).all():
         bad = int(np.flatnonzero(~np.isfinite(v).all(axis=1))[0]) + 1
         raise MeshError(f"vertex {bad} is NaN or infinite", path=path, element=f"vertex {bad}",
                         fix="fix or re-export the mesh")
-    tri_v, tri_t, tri_n, tri_m = _triangulate(faces, (len(v), len(vt), len(vn)), path)
+    tri_v, tri_t, tri_n, tri_m = faces.triangulate((len(v), len(vt), len(vn)), path)
     if len(vn):
         norms = np.linalg.norm(vn, axis=1, keepdims=True)
         vn = np.divide(vn, norms, out=np.zeros_like(vn), where=norms > 0)
@@ -105,43 +104,123 @@ def read_obj(path: Path, root: Path) -> SurfaceMesh:
                        face_materials=tri_m, materials=materials)
 
 
-def _triangulate(faces: list[tuple[list[str], int, tuple[int, int, int]]], totals: tuple[int, int, int],
-                 path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Fan-triangulate OBJ face records (tokens, material, the v, vt and vn counts read before the
-    face: a negative index counts back from there) -> (F, 3) v, vt, vn indices (-1 absent) and (F,)
-    materials; ``totals`` are the file's v, vt and vn counts."""
-    out_v: list[tuple[int, int, int]] = []
-    out_t: list[tuple[int, int, int]] = []
-    out_n: list[tuple[int, int, int]] = []
-    out_m: list[int] = []
+def _numbers(lines: list[str], width: int) -> np.ndarray:
+    """(len(lines), width) float64 of lines of ``width`` numbers each; ValueError where one is not a number."""
+    block = "\n".join(lines)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy warns (and will raise) where a word is no number
+        try:
+            values = np.fromstring(block, dtype=np.float64, sep=" ")
+        except (ValueError, DeprecationWarning):
+            values = np.zeros(0)
+    if values.size != width * len(lines):  # the word-by-word reader says which word is no number
+        values = np.array(block.split(), dtype=np.float64)
+    return values.reshape(-1, width)
 
-    def index(text: str, which: int, before: tuple[int, int, int]) -> int:
-        if not text:
-            return -1
-        i = int(text)
-        i = i - 1 if i > 0 else before[which] + i if i < 0 else -1  # 0 is no index at all
-        if not 0 <= i < totals[which]:
-            raise MeshError(f"face refers to {('vertex', 'texture coordinate', 'normal')[which]} {text}, "
-                            f"which does not exist", path=path, fix="fix or re-export the mesh")
-        return i
 
-    try:
-        for tokens, material, before in faces:
-            corners = []
-            for tok in tokens:
-                parts = tok.split("/")
-                parts += [""] * (3 - len(parts))
-                corners.append(tuple(index(parts[k], k, before) for k in range(3)))
+_INDEX = r"\d{1,18}"
+_KINDS = ("vertex", "texture coordinate", "normal")
+
+
+def _triangle_form(token: str) -> tuple[re.Pattern[str], tuple[int, ...]] | None:
+    """For a face corner written as ``token`` (``v``, ``v/vt``, ``v/vt/vn`` or ``v//vn``): the pattern of a
+    triangle all of whose corners are written alike with positive indices, and which of v, vt, vn the
+    corner's numbers are; None for any other corner."""
+    slashes = token.count("/")
+    if "//" in token and slashes == 2:
+        corner, fields = f"{_INDEX}//{_INDEX}", (0, 2)
+    elif slashes <= 2:
+        corner, fields = "/".join([_INDEX] * (slashes + 1)), (0, 1, 2)[: slashes + 1]
+    else:
+        return None
+    return re.compile(rf"{corner}[ \t]+{corner}[ \t]+{corner}"), fields
+
+
+@dataclass
+class _Faces:
+    """The ``f`` statements of an OBJ file as read: each one's text after ``f``, material (-1 none),
+    line and, where an index counts back (negative), the v, vt and vn counts read before it."""
+
+    rests: list[str] = field(default_factory=list)
+    materials: array = field(default_factory=lambda: array("q"))
+    lines: array = field(default_factory=lambda: array("q"))
+    before: dict[int, tuple[int, int, int]] = field(default_factory=dict)
+
+    def add(self, rest: str, material: int, lineno: int, before: tuple[int, int, int]) -> None:
+        if "-" in rest:
+            self.before[len(self.rests)] = before
+        self.rests.append(rest)
+        self.materials.append(material)
+        self.lines.append(lineno)
+
+    def triangulate(self, totals: tuple[int, int, int], path: Path
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Fan-triangulate -> (F, 3) v, vt and vn indices (-1 absent) and (F,) materials; ``totals`` are
+        the file's v, vt and vn counts. Triangles written like the file's first corner (nearly every
+        face of a real mesh) are parsed as one block; polygons, mixed corners and negative indices
+        face by face."""
+        count = len(self.rests)
+        first = self.rests[0].split()
+        form = _triangle_form(first[0]) if first else None
+        bulk = np.zeros(count, bool)
+        if form is not None:
+            pattern, fields = form
+            if re.fullmatch(rf"(?:{pattern.pattern}\n)*{pattern.pattern}", "\n".join(self.rests)):
+                bulk[:] = True
+            else:
+                bulk = np.array([pattern.fullmatch(rest) is not None for rest in self.rests], bool)
+        per_face = np.ones(count, np.int64)  # triangles of each face
+        general = {int(f): self._corners(int(f), totals, path) for f in np.flatnonzero(~bulk)}
+        for f, corners in general.items():
+            per_face[f] = len(corners) - 2
+        offsets = np.concatenate([[0], np.cumsum(per_face)])
+        out = np.full((int(offsets[-1]), 3, 3), -1, np.int64)
+        if form is not None and bulk.any():
+            text = "\n".join(rest for rest, b in zip(self.rests, bulk, strict=True) if b).replace("/", " ")
+            numbers = np.fromstring(text, dtype=np.int64, sep=" ").reshape(-1, 3, len(fields))
+            if (numbers < 1).any():  # 0 is no OBJ index
+                raise MeshError(f"face refers to {_KINDS[fields[int(np.argwhere(numbers < 1)[0, 2])]]} 0, which "
+                                f"does not exist", path=path, fix="fix or re-export the mesh")
+            rows = offsets[:-1][bulk]
+            for k, which in enumerate(fields):
+                out[rows, :, which] = numbers[:, :, k] - 1
+        for f, corners in general.items():
             for k in range(1, len(corners) - 1):
-                a, b, c = corners[0], corners[k], corners[k + 1]
-                out_v.append((a[0], b[0], c[0]))
-                out_t.append((a[1], b[1], c[1]))
-                out_n.append((a[2], b[2], c[2]))
-                out_m.append(material)
-    except ValueError as exc:
-        raise MeshError(f"unreadable face index ({exc})", path=path, fix="fix or re-export the mesh") from exc
-    return (np.array(out_v, dtype=np.int64), np.array(out_t, dtype=np.int64),
-            np.array(out_n, dtype=np.int64), np.array(out_m, dtype=np.int64))
+                out[offsets[f] + k - 1] = [corners[0], corners[k], corners[k + 1]]
+        for which, name in enumerate(_KINDS):
+            index = out[:, :, which]
+            bad = index >= totals[which]
+            if bad.any():
+                raise MeshError(f"face refers to {name} {int(index[bad][0]) + 1}, which does not exist",
+                                path=path, fix="fix or re-export the mesh")
+        if (out[:, :, 0] < 0).any():
+            raise MeshError("a face corner has no vertex index", path=path, fix="fix or re-export the mesh")
+        materials = np.repeat(np.frombuffer(self.materials, np.int64), per_face)
+        return out[:, :, 0], out[:, :, 1], out[:, :, 2], materials
+
+    def _corners(self, f: int, totals: tuple[int, int, int], path: Path) -> list[tuple[int, int, int]]:
+        """The (v, vt, vn) indices (-1 absent) of face ``f``'s corners, read one by one."""
+        tokens = self.rests[f].split()
+        if len(tokens) < 3:
+            raise MeshError("face needs at least three vertices", path=path, element=f"line {self.lines[f]}",
+                            fix="fix or re-export the mesh")
+        before = self.before.get(f, totals)
+
+        def index(text: str, which: int) -> int:
+            if not text:
+                return -1
+            i = int(text)
+            i = i - 1 if i > 0 else before[which] + i if i < 0 else -1  # 0 is no index at all
+            if not 0 <= i < totals[which]:
+                raise MeshError(f"face refers to {_KINDS[which]} {text}, "
+                                f"which does not exist", path=path, fix="fix or re-export the mesh")
+            return i
+
+        try:
+            return [tuple(index(([*tok.split("/"), "", ""])[k], k) for k in range(3)) for tok in tokens]
+        except ValueError as exc:
+            raise MeshError(f"unreadable face index ({exc})", path=path, element=f"line {self.lines[f]}",
+                            fix="fix or re-export the mesh") from exc
 
 
 def _read_mtllibs(names: list[str], obj_path: Path, root: Path) -> dict[str, Material]:
@@ -219,17 +298,21 @@ def write_obj(mesh: SurfaceMesh, path: Path, *, mtl_name: str | None = None,
         lines.append(f"mtllib {mtl_name}")
     uvs, face_uvs = _complete(mesh.uvs, mesh.face_uvs)
     normals, face_normals = _complete(mesh.normals, mesh.face_normals)
-    lines.extend(f"v {x:.10g} {y:.10g} {z:.10g}" for x, y, z in mesh.vertices)
-    lines.extend(f"vt {u:.10g} {v:.10g}" for u, v in uvs)
-    lines.extend(f"vn {x:.6g} {y:.6g} {z:.6g}" for x, y, z in normals)
-    current = None
-    fv, ft, fn, fm = mesh.faces + 1, face_uvs + 1, face_normals + 1, mesh.face_materials
-    for f in range(len(fv)):
-        if fm[f] != current:
-            current = fm[f]
-            if current >= 0 and mtl_name:
-                lines.append(f"usemtl {mesh.materials[current].name}")
-        lines.append("f " + " ".join(_corner(fv[f, k], ft[f, k], fn[f, k]) for k in range(3)))
+    lines.extend(map("v {:.10g} {:.10g} {:.10g}".format, *mesh.vertices.T.tolist()))
+    lines.extend(map("vt {:.10g} {:.10g}".format, *uvs.T.tolist()))
+    lines.extend(map("vn {:.6g} {:.6g} {:.6g}".format, *normals.T.tolist()))
+    # every corner of the mesh is written alike: _complete leaves a texture coordinate (or normal)
+    # on every corner or on none
+    fields = [mesh.faces + 1, *(index + 1 for index in (face_uvs, face_normals) if (index >= 0).any())]
+    corner = {1: "{}", 2: "{}/{}" if (face_uvs >= 0).any() else "{}//{}", 3: "{}/{}/{}"}[len(fields)]
+    face = "f " + " ".join([corner] * 3)
+    columns = [f[:, k].tolist() for k in range(3) for f in fields]
+    fm = mesh.face_materials
+    starts = [0, *(np.flatnonzero(fm[1:] != fm[:-1]) + 1).tolist(), len(fm)] if len(fm) else []
+    for a, b in itertools.pairwise(starts):
+        if fm[a] >= 0 and mtl_name:
+            lines.append(f"usemtl {mesh.materials[fm[a]].name}")
+        lines.extend(map(face.format, *(column[a:b] for column in columns)))
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     if mtl_name and used:
         write_mtl(used, path.parent / mtl_name, texture_names or {})
@@ -247,16 +330,6 @@ def _complete(values: np.ndarray, index: np.ndarray) -> tuple[np.ndarray, np.nda
     index = index.copy()
     index[missing] = len(values)
     return np.concatenate([values, np.zeros((1, values.shape[1]))]), index
-
-
-def _corner(v: int, t: int, n: int) -> str:
-    if t > 0 and n > 0:
-        return f"{v}/{t}/{n}"
-    if t > 0:
-        return f"{v}/{t}"
-    if n > 0:
-        return f"{v}//{n}"
-    return str(v)
 
 
 def write_mtl(materials: list[Material], path: Path, texture_names: dict[Path, str]) -> None:
