@@ -14,7 +14,9 @@ joint attachment.
 exported folder (:func:`artiaug.validate.run.excesses`): every joint through
 its range in ``steps`` states, the other joints at rest, at each limit and at
 the category's extra states; each contact is measured against its sweep's
-starting pose, and each starting pose against the reference's. E(θ) is the
+starting pose, and each starting pose against the reference's; two bodies
+that touch at rest in the reference and are apart in the sample count their
+distance as an excess (a seat). E(θ) is the
 sum of squared excesses beyond ``margin`` times the tolerance. MuJoCo's
 convex-convex depth is the exact penetration depth d = max_{x∈A} n·x − min_{y∈B} n·y
 along its contact normal n, whose derivative (envelope theorem) is
@@ -286,7 +288,8 @@ def depth_gradients(pm: PieceModel, lay: Layout, kin: Kinematics, theta: np.ndar
     """(E, P) derivative of each excess's depth with respect to θ, at ``theta``.
 
     For contact normal n from piece a to piece b, the depth is max_{x∈A} n·x − min_{y∈B} n·y
-    over the posed vertices; a posed vertex of part c is x = A_c (v − o_c) + t_c with A_c
+    over the posed vertices (for a seat, two pieces apart along n, their distance is its negative);
+    a posed vertex of part c is x = A_c (v − o_c) + t_c with A_c
     the part's rotation from rest and t_c its frame origin in the state, so
     ∂x/∂θ = A_c (∂v/∂θ − ∂o_c/∂θ) + ∂t_c/∂θ, with ∂t_c/∂θ = ∂t_p/∂θ + A_p (∂o_c/∂θ − ∂o_p/∂θ)
     down the part tree (p the parent part).
@@ -311,7 +314,7 @@ def depth_gradients(pm: PieceModel, lay: Layout, kin: Kinematics, theta: np.ndar
             k = int(np.argmax(side * posed @ e.contact.normal))
             jac = (kin.piece_responses[m][:, k] - kin.origin_responses[p]) @ turn[p].T + dt[p]
             grad += side * jac @ e.contact.normal
-        out[i] = grad
+        out[i] = -grad if e.seat else grad  # a seat's distance is the depth's negative
     return out
 
 

@@ -2,8 +2,8 @@
 
 For each category: ingest the shared objects, decompose and fine-tune on the
 shots, synchronize, then sample ``--per-shape`` accepted samples per shot in
-each mode with the same validator (rest check against the reference, sweep,
-driven dynamics, PyBullet), the same joint-limit treatment and the same
+each mode with the same validator (rest and seat checks against the reference,
+sweep, driven dynamics, PyBullet), the same joint-limit treatment and the same
 attempt cap. Records attempts, first-try validity and validity after
 correction (of attempts), rejections by check, correction time per sample
 (median and 95th percentile, over all attempts and over the corrected ones),
@@ -12,7 +12,10 @@ accepted sample's joint ranges over its reference's (``range_kept``: sampled
 limits differ from the reference's by design), the share of its own drawn
 range that trimming and settling left it (``drawn_range_kept``), and the
 worst part distortion and joint gap of each accepted sample
-(:mod:`artiaug.fidelity`). Categories
+(:mod:`artiaug.fidelity`), and how far apart the bodies that touch at rest in
+its reference are in it (the seats: how many draws lift a part off, how many
+accepted samples are apart beyond :data:`APART`); and the APD of the shots
+themselves, validated as sampling validates against them. Categories
 without a settings file run on the defaults: nothing was tuned on them; the
 ``--demo`` categories (Eyeglasses) run on the built-in demo objects.
 """
@@ -28,13 +31,17 @@ from pathlib import Path
 import numpy as np
 from harness import machine, parser, peak_rss_mb
 
+from artiaug.io.workfolder import REFERENCE_DIR
 from artiaug.settings import Settings, load_settings
 from artiaug.stages.ingest import demo_data, ingest, split
 from artiaug.stages.sample import rejection_reasons, sample
 from artiaug.stages.sync import sync
 from artiaug.stages.train import fit_shots
+from artiaug.validate import validate_asset
 
 MODES = {"ours": "synchronized", "scaling": "scaling"}
+APART = 1e-3
+"""Two bodies touching at rest in the reference count as apart in a sample beyond this share of its diagonal."""
 
 
 def _spread(values: list[float]) -> dict[str, float]:
@@ -73,6 +80,10 @@ def _method(records: list) -> dict:
         "drawn_range_kept_below_095": sum(v < 0.95 for v in drawn),
         "part_distortion_worst": _spread([max(r.distortion.values(), default=0.0) for r in accepted]),
         "joint_gap_worst": _spread([max(r.gaps.values(), default=0.0) for r in accepted]),
+        # parts lifted off what they rest on in the reference: as drawn, and in what is delivered
+        "first_try_failed_seat": sum("seat" in r.first_failed for r in records),
+        "seat_gap_worst": _spread([max(r.seats.values(), default=0.0) for r in accepted]),
+        "accepted_apart": sum(max(r.seats.values(), default=0.0) > APART for r in accepted),
     }
 
 
@@ -133,6 +144,11 @@ def main() -> None:
             t = time.perf_counter()
             records = sample(work / "work", {s: folders[s] for s in shots}, work / method, settings, mode)
             entry[method] = {**_method(records), "seconds": round(time.perf_counter() - t, 1)}
+        # the shots themselves, as sampling validates against them (joint ranges trimmed where their own parts
+        # collide): the APD that keeping a reference's contacts as they are comes to
+        own = [validate_asset(f, settings.validate, reference=f).apd
+               for f in sorted((work / "work" / REFERENCE_DIR).iterdir()) if f.name in shots]
+        entry["apd_x100_references_mean"] = round(100 * float(np.mean(own)), 5)
         result["categories"][category] = entry
         result["peak_rss_mb"] = peak_rss_mb()
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -26,7 +26,7 @@ def results_table(path: Path = RESULTS / "correct.json") -> str:
     """The README's headline: what a user gets from each category, ours beside random scaling."""
     data = json.loads(path.read_text())
     rows = ["| category | settings | accepted | ours: first try | ours: after correction "
-            "| random scaling: after correction | correction s, median | APD x10^2, ours / scaling |",
+            "| random scaling: after correction | correction s, median | APD x10^2, ours / scaling / shots |",
             "|---|---|---|---|---|---|---|---|"]
     for category, entry in data["categories"].items():
         ours, scaling = entry["ours"], entry.get("scaling")
@@ -34,8 +34,8 @@ def results_table(path: Path = RESULTS / "correct.json") -> str:
         if entry.get("data") == "demo":
             settings += ", demo objects"
         theirs = "-" if scaling is None else f"{scaling['validity_after_correction']:.1%}"
-        apd = f"{ours['apd_x100_accepted_mean']:.3f}" + (
-            "" if scaling is None else f" / {scaling['apd_x100_accepted_mean']:.3f}")
+        apd = " / ".join(f"{v:.3f}" for v in (ours["apd_x100_accepted_mean"], *(
+            () if scaling is None else (scaling["apd_x100_accepted_mean"],)), entry["apd_x100_references_mean"]))
         rows.append(f"| {category} | {settings} | {ours['accepted']} of {data['per_shape'] * len(entry['shots'])} "
                     f"| {ours['first_try_validity']:.1%} | **{ours['validity_after_correction']:.1%}** | {theirs} "
                     f"| {ours['correct_s_all'].get('median', 0):.2f} | {apd} |")
@@ -49,8 +49,9 @@ def correction_table(path: Path = RESULTS / "correct.json") -> str:
     rows = ["| category (settings) | method | attempts | accepted | first try | after correction "
             "| APD x10^2 (accepted) | correction s: median of all; median / p95 of corrected "
             "| deformation kept by correction, median (min) | Chamfer moved, median (share of diagonal) "
-            "| range over the reference's, median (min) | drawn range kept, median (min) |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+            "| range over the reference's, median (min) | drawn range kept, median (min) "
+            "| draws lifted off a seat; accepted apart (worst) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for category, entry in data["categories"].items():
         tuned = "tuned" if entry["settings_file"] else "defaults"
         if entry.get("data") == "demo":
@@ -68,7 +69,9 @@ def correction_table(path: Path = RESULTS / "correct.json") -> str:
                         f"| {every.get('median', 0):.2f}; {spent.get('median', 0):.2f} / {spent.get('p95', 0):.2f} "
                         f"| {share.get('median', 1):.2f} ({share.get('min', 1):.2f}) | {moved.get('median', 0):.3f} "
                         f"| {kept.get('median', 0):.2f} ({kept.get('min', 0):.2f}) "
-                        f"| {drawn.get('median', 0):.2f} ({drawn.get('min', 0):.2f}) |")
+                        f"| {drawn.get('median', 0):.2f} ({drawn.get('min', 0):.2f}) "
+                        f"| {m['first_try_failed_seat']}; {m['accepted_apart']} "
+                        f"({m['seat_gap_worst'].get('max', 0):.2%}) |")
     return "\n".join(rows)
 
 

@@ -199,3 +199,47 @@ def test_a_sweep_that_may_stop_finds_the_same_excesses_or_stops(post):
 
     assert excesses_until(pm.model, CONFIG, None, 0.0, after_one, deep) is None
     assert seen[-1] > 0 and len(seen) < CONFIG.steps  # the deep states came first, and the sweep stopped there
+
+
+SLAB_URDF = """<?xml version="1.0"?>
+<robot name="slab">
+  <link name="slab">
+    <visual name="slab-1"><geometry><mesh filename="textured_objs/box.obj" scale="0.3 0.3 0.1"/></geometry></visual>
+  </link>
+  <link name="block">
+    <visual name="block-2"><origin xyz="0.1 0.1 0.095"/>
+      <geometry><mesh filename="textured_objs/box.obj" scale="0.1 0.1 0.1"/></geometry></visual>
+  </link>
+  <joint name="slide" type="prismatic">
+    <axis xyz="1 0 0"/><parent link="slab"/><child link="block"/><limit lower="0" upper="0.05" effort="1" velocity="1"/>
+  </joint>
+</robot>
+"""
+"""A block resting 5 mm deep in a slab, sliding along it."""
+
+
+def test_a_part_the_code_lifts_off_what_it_rests_on_is_corrected_back_onto_it(tmp_path: Path):
+    """θ scales the block's height about its centre: at half height its bottom is 2 cm clear of the slab,
+    it touches nothing, and only its seat fails; the seat's distance has the exact gradient (its bottom
+    rises half the block's height per unit of θ), and correction grows the block back until it touches
+    the slab again, within the margin."""
+    asset = load_object(write_hinge(tmp_path / "slab", SLAB_URDF))
+    pieces, owner = one_piece_per_visual(asset)
+    lay = layout(asset, pieces, owner)
+
+    def displace(theta: np.ndarray) -> list[np.ndarray]:
+        return scaling_displacements(lay, {"block": np.array([1.0, 1.0, 1.0 + theta[0]])})
+
+    corrector = Corrector.build(lay, displace, 1, CONFIG, 1e-3)
+    drawn = np.array([-0.5])
+    lifted = _model(lay, displace, drawn)
+    [seat] = [e for e in excesses(lifted.model, CONFIG, corrector.reference) if e.seat]
+    assert seat.contact.depth == pytest.approx(0.02, abs=1e-4)
+    [grad] = depth_gradients(lifted, lay, Kinematics.of(lay, displace, 1), drawn, [seat])
+    assert grad[0] == pytest.approx(-0.05, rel=1e-4)
+    result = corrector.correct(drawn, {"slide": (0.0, 0.05)})
+    target = CONFIG.tolerance * lay.asset.bbox_diagonal() * corrector.config.margin
+    assert result.excess[0] > CONFIG.tolerance and result.clear and result.iterations > 0
+    assert -0.005 - 0.05 * result.params[0] <= target * 1.1  # the bottom's gap: within the margin
+    assert not [e for e in excesses(_model(lay, displace, result.params).model, CONFIG, corrector.reference)
+                if e.new > CONFIG.tolerance * lay.asset.bbox_diagonal()]

@@ -124,6 +124,33 @@ def test_a_part_buried_in_its_parent_fails_against_its_reference(tmp_path: Path)
     assert validate_asset(reference, CONFIG, reference=reference).passed
 
 
+
+def test_a_part_lifted_off_what_it_rests_on_fails_the_seat_check_against_its_reference(tmp_path: Path):
+    """A box resting 5 mm deep in its base, on a short slide: raised 3 cm, 2.5 cm clear of it (5% of the
+    diagonal), it penetrates nothing, so only the seat check sees it; 2 mm clear, within the tolerance,
+    it passes; without a reference there is nothing to be seated against."""
+    base = _box((0, 0, 0), (0.3, 0.3, 0.1))
+
+    def object_with(lift: float) -> tuple[Asset, list, list[str]]:
+        box = _box((0.1, 0.1, 0.095 + lift), (0.2, 0.2, 0.195 + lift))
+        slide = Joint("slide", "prismatic", "base", "box", np.eye(4), np.array([1.0, 0.0, 0.0]), 0.0, 0.01)
+        return Asset("seated", {"base": Link("base"), "box": Link("box")}, [slide]), [base, box], ["base", "box"]
+
+    reference = _export(*object_with(0.0), tmp_path / "reference")
+    lifted = _export(*object_with(0.03), tmp_path / "lifted")
+    against = validate_asset(lifted, CONFIG, reference=reference)
+    assert not against.passed and not against.check("seat").passed, against.summary()
+    assert [c.name for c in against.checks if not c.passed] == ["seat"]
+    assert against.seats["box|world"] == pytest.approx(0.025 / against.diagonal, rel=0.05)
+    near = validate_asset(_export(*object_with(0.007), tmp_path / "near"), CONFIG, reference=reference)
+    assert near.passed and 0.0 < near.seats["box|world"] < CONFIG.tolerance, near.summary()
+    assert validate_asset(reference, CONFIG, reference=reference).seats == {"box|world": 0.0}
+    alone = validate_asset(lifted, CONFIG)
+    assert alone.passed and alone.check("seat") is None and not alone.seats
+    off = validate_asset(lifted, dataclasses.replace(CONFIG, seat=False), reference=reference)
+    assert off.passed and off.check("seat") is None
+
+
 def test_sampled_pieces_are_thickened_by_a_share_of_the_diagonal_not_a_fixed_length(tmp_path: Path):
     settings = load_settings("Scissors")
     rng = np.random.default_rng(0)

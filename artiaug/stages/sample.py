@@ -86,6 +86,9 @@ class SampleRecord:
             (bends, kinks), a share of the part's diagonal (:func:`artiaug.fidelity.part_distortion`).
         gaps: revolute joint -> how much farther its child lies from the joint's axis than in the
             reference, a share of the diagonal (:func:`artiaug.fidelity.joint_gaps`).
+        seats: every body pair touching at rest in the reference (``a|b``) -> how far apart the two
+            are at rest in the version kept, a share of the diagonal (0: still touching; see
+            :attr:`artiaug.validate.AssetReport.seats`).
         wires: top link of each wire-like part -> its proportions (``size`` against its parent's,
             ``aspect``: :func:`artiaug.fidelity.wire_form`), whether they are ``within`` the shots'
             range (:attr:`Generator.wires`), its ``distortion`` and its joint's ``gap`` (as above).
@@ -120,6 +123,7 @@ class SampleRecord:
     distortion: dict[str, float] = field(default_factory=dict)
     gaps: dict[str, float] = field(default_factory=dict)
     wires: dict[str, dict] = field(default_factory=dict)
+    seats: dict[str, float] = field(default_factory=dict)
     code: list[float] = field(default_factory=list)
     joints: list[dict] = field(default_factory=list)
     bbox: list[list[float]] = field(default_factory=list)
@@ -380,8 +384,9 @@ def place(out: Path, name: str, staged: Path, outcome: Outcome) -> Path:
     return final
 
 
-CORRECTABLE = frozenset({"sweep", "rest", "dynamics"})
-"""Checks whose failure correction and trimming address (parts passing through each other)."""
+CORRECTABLE = frozenset({"sweep", "rest", "seat", "dynamics"})
+"""Checks whose failure correction and trimming address (parts passing through each other, or lifted off
+what they rest on)."""
 
 
 def trimmed_layout(lay: Layout, thickness: float, config: ValidateConfig) -> tuple[Layout, StartDepths]:
@@ -589,6 +594,7 @@ def attempt(ref: ReferenceState, index: int, name: str, out: Path, settings: Set
                         range_kept(lay.asset, limits), apd, composed,
                         seconds[0], seconds[1], seconds[2], str(final), distortion, gaps,
                         wire_record(ref, asset, distortion, gaps),
+                        dict(outcome.report.seats) if outcome.report is not None else {},
                         [float(v) for v in params],
                         [{"name": j.name, "type": j.type, "lower": float(j.lower), "upper": float(j.upper)}
                          for j in asset.movable_joints()],

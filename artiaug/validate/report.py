@@ -43,6 +43,9 @@ class ValidateConfig:
             sweeps are the ``neighbours`` whose moving parts lie nearest the swept one's at rest (all of
             them where there are no more), so the sweeps' cost grows with the joints, not their square.
             The far joints are still set, all together, at each limit.
+        seat: with a reference, the seat check fails a sample in which two bodies that touch at rest
+            in the reference are farther apart than the tolerance at rest: a part lifted off what it
+            rests on (a handle out of its ears) has nothing to penetrate, so no other check sees it.
         rest_limit: without a reference, the rest check fails a body pair penetrating deeper
             than this share of the diagonal at rest (the 61 shared originals reach 2.9%, as
             hinge barrels sit in their knuckles; a part buried in another goes deeper).
@@ -58,6 +61,7 @@ class ValidateConfig:
     states: tuple[float, ...] = ()
     others: Others = "limits"
     neighbours: int = 8
+    seat: bool = True
     rest_limit: float = 0.05
 
     def __post_init__(self) -> None:
@@ -135,6 +139,9 @@ class AssetReport:
         start_failures: with a reference, every body pair whose contact in a sweep's starting
             pose is deeper than the reference's same contact by more than the tolerance
             (``depth`` is the excess over the reference's).
+        seats: with a reference, every body pair in contact in the reference's rest pose -> how far
+            apart the two bodies are at rest here, as a share of the diagonal (0: still touching; at
+            most :data:`~artiaug.validate.run.SEAT_REACH`), a part lifted off what it rests on.
         apd: average penetration depth: over every sweep state (each joint, context and
             step), the deepest contact beyond its allowance (0 where none), averaged, as a
             share of the diagonal (the paper's APD, which it quotes x 10^2).
@@ -148,6 +155,7 @@ class AssetReport:
     worst: Penetration | None = None
     failures: list[Penetration] = field(default_factory=list)
     start_failures: list[Penetration] = field(default_factory=list)
+    seats: dict[str, float] = field(default_factory=dict)
     apd: float = 0.0
     warnings: list[str] = field(default_factory=list)
     seconds: float = 0.0

@@ -333,6 +333,9 @@ class Excess:
         at: the qpos address of the swept joint.
         joint: the swept joint; ``value`` its value; ``context`` the other joints' state.
         start: True for a sweep's starting pose measured against the reference.
+        seat: True for two bodies in contact in the reference's rest pose and apart in this one:
+            ``contact`` is then their nearest two geoms, its depth their distance (metres, positive)
+            and its normal from the first to the second (see :func:`seat_contacts`).
     """
 
     contact: Contact
@@ -343,6 +346,7 @@ class Excess:
     value: float
     context: str
     start: bool = False
+    seat: bool = False
 
     @property
     def qpos(self) -> np.ndarray:
@@ -434,6 +438,10 @@ def _by_state(model, config: ValidateConfig, reference: StartDepths | None, marg
     measure = _measure(config)
     later: list[tuple[int, _Joint, str, np.ndarray, _Baseline, float]] = []
     index = 0
+    seats = seat_pairs(reference) if reference is not None and config.seat else set()
+    if seats:
+        mujoco.mj_kinematics(model, data)
+        reach = SEAT_REACH * _diagonal(model, data)
     for j, label, base in _starts(model, movable_joints(model), config):
         contacts = measure(model, data, base)
         found = []
@@ -443,6 +451,10 @@ def _by_state(model, config: ValidateConfig, reference: StartDepths | None, marg
                 allowed = theirs.get(pair_key(model, pair), 0.0)
                 if contact.depth > allowed + margin:
                     found.append(Excess(contact, allowed, base, j.qpos, j.name, j.rest, label, start=True))
+        if seats and label == "rest":  # the rest pose, once: every joint's first starting pose is it
+            found.extend(Excess(c, 0.0, base, j.qpos, j.name, j.rest, label, start=True, seat=True)
+                         for c in seat_contacts(model, data, base, seats, reach).values() if c.depth > margin)
+            seats = set()
         yield index, found
         index += 1
         if not sweeps:
@@ -484,12 +496,59 @@ def deepest_by_state(found: list[Excess]) -> list[Excess]:
     return list(deepest.values())
 
 
+def seat_pairs(reference: StartDepths) -> set[tuple[str, str]]:
+    """The body pairs (names, in order) in contact in the reference's rest pose."""
+    return {(a, b) if a < b else (b, a) for (_, label), depths in reference.items() if label == "rest"
+            for a, _, b, _ in depths if a != b}
+
+
+def seat_contacts(model, data, qpos: np.ndarray, pairs: set[tuple[str, str]], reach: float
+                  ) -> dict[tuple[str, str], Contact]:
+    """Each body pair of ``pairs`` (names) whose collision geoms are apart in state ``qpos``, (nq,) ->
+    the :class:`Contact` of its nearest two geoms with ``depth`` their distance, metres (at most
+    ``reach``, where they are farther), and ``normal`` from the first geom to the second. A part
+    lifted off what it rests on in the reference (a handle out of its ears, a lever above its body)
+    has no contact to penetrate, so only this shows it."""
+    import mujoco
+
+    data.qpos[:] = qpos
+    mujoco.mj_kinematics(model, data)
+    colliding = (model.geom_contype != 0) | (model.geom_conaffinity != 0)
+    geoms: dict[str, list[int]] = {}
+    for g in np.flatnonzero(colliding):
+        geoms.setdefault(model.body(int(model.geom_bodyid[g])).name or "world", []).append(int(g))
+    fromto = np.zeros(6)
+    out = {}
+    for a, b in sorted(pairs):
+        nearest: tuple[float, int, int, np.ndarray] | None = None
+        touching = False
+        for ga in geoms.get(a, []):
+            for gb in geoms.get(b, []):
+                distance = mujoco.mj_geomDistance(model, data, ga, gb, reach, fromto)
+                touching = distance <= 0.0
+                if touching:
+                    break
+                if nearest is None or distance < nearest[0]:
+                    nearest = (distance, ga, gb, fromto[3:] - fromto[:3])
+            if touching:
+                break
+        if touching or nearest is None:
+            continue
+        distance, ga, gb, direction = nearest
+        length = float(np.linalg.norm(direction))
+        normal = direction / length if length > 0 else np.zeros(3)
+        out[(a, b)] = Contact((min(ga, gb), max(ga, gb)), float(distance), normal if ga < gb else -normal)
+    return out
+
+
 def sweep(model, config: ValidateConfig, report: AssetReport, reference: StartDepths | None = None,
           progress: Note | None = None) -> None:
     """Sweep every movable joint in every context; record rest contacts, the worst and failing pairs.
 
     With a ``reference``, a starting pose whose contact is deeper than the reference's
-    same contact, beyond the tolerance, fails the ``rest`` check. Without one, the rest
+    same contact, beyond the tolerance, fails the ``rest`` check, and (``config.seat``) two bodies
+    that touch at rest in the reference and are farther apart than the tolerance here fail the
+    ``seat`` check; ``report.seats`` has every such pair's distance. Without one, the rest
     contacts are listed in ``report.rest_contacts``, and the ``rest`` check fails only a
     body pair deeper than ``config.rest_limit``: a part inside another.
     """
@@ -510,6 +569,10 @@ def sweep(model, config: ValidateConfig, report: AssetReport, reference: StartDe
     rest = model.qpos0.copy()
     for j in joints:
         rest[j.qpos] = j.rest
+    if reference is not None:
+        report.seats = {f"{a}|{b}": 0.0 for a, b in seat_pairs(reference)}
+        for (a, b), c in seat_contacts(model, data, rest, seat_pairs(reference), SEAT_REACH * diagonal).items():
+            report.seats[f"{a}|{b}"] = c.depth / diagonal
     report.rest_contacts = {}
     for pair, c in _measure(config)(model, data, rest).items():
         a, b = _body_pair(model, pair)
@@ -526,6 +589,8 @@ def sweep(model, config: ValidateConfig, report: AssetReport, reference: StartDe
         for e in found:
             p = penetration(e)
             bodies = _body_pair(model, e.contact.geoms)
+            if e.seat:
+                continue  # in report.seats, and the seat check below
             if e.start:
                 if e.new > tol and (bodies not in starts or p.depth > starts[bodies].depth):
                     starts[bodies] = p
@@ -554,13 +619,25 @@ def sweep(model, config: ValidateConfig, report: AssetReport, reference: StartDe
         else:
             detail = "no pair deeper than in the reference beyond the tolerance"
         report.checks.append(Check("rest", not report.start_failures, detail))
+        if config.seat:
+            apart = _beyond(report.seats, config.tolerance)
+            detail = (f"{apart} of diagonal apart at rest, touching in the reference" if apart else
+                      f"{len(report.seats)} body pair(s) touching at rest in the reference still touch, within "
+                      f"the tolerance")
+            report.checks.append(Check("seat", not apart, detail))
     else:
-        buried = {k: v for k, v in report.rest_contacts.items() if v > config.rest_limit}
-        detail = (f"{', '.join(f'{k} {v:.2%}' for k, v in buried.items())} of diagonal deep at rest (more than "
-                  f"{config.rest_limit:.0%}: a part inside another)" if buried else
+        buried = _beyond(report.rest_contacts, config.rest_limit)
+        detail = (f"{buried} of diagonal deep at rest (more than {config.rest_limit:.0%}: a part inside another)"
+                  if buried else
                   f"deepest at rest {max(report.rest_contacts.values(), default=0.0):.2%} of diagonal "
                   f"(up to {config.rest_limit:.0%} is how hinges are modelled)")
         report.checks.append(Check("rest", not buried, detail))
+
+
+def _beyond(values: dict[str, float], limit: float) -> str:
+    """The body pairs of ``values`` (``a|b`` -> a share of the diagonal) beyond ``limit``, each with its
+    share ("" where none is)."""
+    return ", ".join(f"{k} {v:.2%}" for k, v in values.items() if v > limit)
 
 
 def contact_free_limits(model, config: ValidateConfig, reference: StartDepths | None = None
@@ -745,6 +822,9 @@ def dynamics(model, config: ValidateConfig, report: AssetReport, progress: Note 
 
 REACH = 0.05
 """How close (share of its range) a driven joint must come to the limit it is driven to."""
+
+SEAT_REACH = 0.1
+"""How far apart (share of the diagonal) :func:`seat_gaps` measures two bodies; farther reads as this."""
 
 
 def validate_asset(folder: Path, config: ValidateConfig | None = None,
