@@ -37,6 +37,12 @@ bench: venv
 	$(BIN)/python benchmarks/bench_originals.py --data $(SHARED) --out benchmarks/results/originals.json
 	$(BIN)/python benchmarks/bench_load.py --out benchmarks/results/load.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --seed 1 --out benchmarks/results/correct.json
+	# the seat check, off: what each method delivers when a part may lift off what it rests on
+	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --seed 1 --set validate.seat=0 --work work/bench-seat \
+	  --out benchmarks/results/seat-0.json
+	$(BIN)/python benchmarks/figure_seat.py work/bench-seat/Bucket/work/references/100431 \
+	  work/bench-seat/Bucket/scaling/100431-scal-000 work/bench-seat/Bucket/ours/100431-000 \
+	  --azimuth 135 --elevation 20 --size 300 --out docs/images/seat-bucket.png
 	# the form check, on (it is off by default)
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --seed 1 --categories Scissors,Laptop,Bucket --demo "" \
 	  --set form=1 --work work/bench-form --out benchmarks/results/form-1.json
@@ -102,7 +108,8 @@ bench: venv
 	  --sheets work/bench-sheets
 	cp work/bench-sheets/laptop-10125.png docs/images/laptop-10125-sheet.png
 	for c in Laptop Bucket; do \
-	  $(BIN)/artiaug evaluate $(SHARED) --category $$c --per-shape 40 --out work/evaluate/$$c --work work/evaluate/work-$$c && \
+	  $(BIN)/artiaug evaluate $(SHARED) --category $$c --per-shape 40 --methods shots,scaling,uncorrected,ours \
+	    --out work/evaluate/$$c --work work/evaluate/work-$$c && \
 	  cp work/evaluate/$$c/evaluation.json benchmarks/results/evaluate-$$c.json && \
 	  cp work/evaluate/$$c/$$c.md benchmarks/results/evaluate-$$c.md && \
 	  $(BIN)/python benchmarks/bench_nearest.py --data $(SHARED) work/evaluate/$$c --out benchmarks/results/nearest-$$c.json; \

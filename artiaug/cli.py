@@ -742,6 +742,8 @@ def evaluate(
     = "shots,scaling,independent,uncorrected,ours",
     settings: SettingsOption = None,
     device: DeviceOption = "auto",
+    score_only: Annotated[bool, typer.Option("--score-only", help="Score the samples an earlier evaluate left in "
+                                             "--out again, as they are (after a change to the metrics).")] = False,
 ) -> None:
     """MMD, COV, 1-NNA and JSD of our samples and the baselines against the held-out objects."""
     # deferred: it loads torch (seconds), which --help and the light commands do without
@@ -755,6 +757,7 @@ def evaluate(
     out = out or Path("out") / "evaluate" / category
     with _stages() as start:
         result = run(data, category, out, resolved, work=work, seeds=seed_list,
-                     methods=tuple(m.strip() for m in methods.split(",") if m.strip()), device=device, stages=start)
+                     methods=tuple(m.strip() for m in methods.split(",") if m.strip()), device=device, stages=start,
+                     score_only=score_only)
     console.print(result.table(), highlight=False)
     console.print(f"{result.seconds:.0f} s; wrote {out / 'evaluation.json'} and {out / (category + '.md')}")

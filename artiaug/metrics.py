@@ -11,6 +11,12 @@ computation.
   from test clouds, on equally many of each (50% is ideal, lower is better).
 - JSD: Jensen-Shannon divergence between the occupancy of a voxel grid by all
   sample points and by all test points (lower is better).
+
+COV over every sample grows with the number of samples (200 samples against 7
+test clouds cover more than 7 would), so COV and 1-NNA are also taken
+balanced, the usual protocol: as many samples as test clouds (the fewer of
+the two, drawn from each), drawn at random :data:`DRAWS` times, with the mean
+and the standard deviation over the draws.
 """
 
 from __future__ import annotations
@@ -56,13 +62,19 @@ def mean_distance(a: np.ndarray, b: np.ndarray) -> float:
     return 0.5 * float(cKDTree(b).query(a)[0].mean() + cKDTree(a).query(b)[0].mean())
 
 
-def chamfer_matrix(a: list[np.ndarray], b: list[np.ndarray]) -> np.ndarray:
-    """(|a|, |b|) squared Chamfer distances between every cloud of ``a`` and every cloud of ``b``."""
-    trees_a, trees_b = [cKDTree(x) for x in a], [cKDTree(x) for x in b]
+def chamfer_matrix(a: list[np.ndarray], b: list[np.ndarray] | None = None) -> np.ndarray:
+    """(|a|, |b|) squared Chamfer distances between every cloud of ``a`` and every cloud of ``b``; without
+    ``b``, (|a|, |a|) between the clouds of ``a`` (each pair measured once)."""
+    trees_a = [cKDTree(x) for x in a]
+    trees_b = trees_a if b is None else [cKDTree(x) for x in b]
+    b = a if b is None else b
     out = np.zeros((len(a), len(b)))
     for i, (pa, ta) in enumerate(zip(a, trees_a, strict=True)):
         for j, (pb, tb) in enumerate(zip(b, trees_b, strict=True)):
-            out[i, j] = _chamfer(pa, ta, pb, tb)
+            if trees_b is trees_a and j < i:
+                out[i, j] = out[j, i]
+            elif not (trees_b is trees_a and j == i):
+                out[i, j] = _chamfer(pa, ta, pb, tb)
     return out
 
 
@@ -107,26 +119,47 @@ def jsd(samples: list[np.ndarray], test: list[np.ndarray], resolution: int = 28)
     return 0.5 * kl(p) + 0.5 * kl(q)
 
 
+DRAWS = 100
+"""Random draws the balanced COV and 1-NNA average over."""
+
+
 @dataclass
 class Scores:
-    """The four metrics of one set of samples against one test set."""
+    """The metrics of one set of samples against one test set.
+
+    Attributes:
+        mmd: over every sample; ``cov`` likewise (it grows with the number of samples).
+        cov_balanced, nna: COV and 1-NNA of as many samples as test clouds (the fewer of the two, drawn
+            from each), the mean over ``draws`` random draws; ``cov_sd``, ``nna_sd`` their standard
+            deviations over the draws (shares, 0-1).
+        jsd: over every sample's points; ``samples`` how many there were.
+    """
 
     mmd: float
     cov: float
     nna: float
     jsd: float
     samples: int
+    cov_balanced: float = 0.0
+    cov_sd: float = 0.0
+    nna_sd: float = 0.0
+    draws: int = 0
 
 
-def score(samples: list[np.ndarray], test: list[np.ndarray], rng: np.random.Generator) -> Scores:
-    """Every metric of ``samples`` against ``test`` (normalised clouds).
-
-    1-NNA takes as many samples as there are test clouds (drawn from ``rng``),
-    so 50% stays the ideal whatever the number of samples.
-    """
+def score(samples: list[np.ndarray], test: list[np.ndarray], rng: np.random.Generator, draws: int = DRAWS) -> Scores:
+    """Every metric of ``samples`` against ``test`` (normalised clouds); the balanced ones over ``draws``
+    draws from ``rng`` (one where there is nothing to draw: no more samples than test clouds and no
+    more test clouds than samples)."""
     st = chamfer_matrix(samples, test)
-    tt = chamfer_matrix(test, test)
-    pick = np.sort(rng.permutation(len(samples))[:len(test)])
-    chosen = [samples[i] for i in pick]
-    ss = chamfer_matrix(chosen, chosen)
-    return Scores(mmd(st), coverage(st), one_nna(ss, tt, st[pick]), jsd(samples, test), len(samples))
+    tt = chamfer_matrix(test)
+    n = min(len(samples), len(test))
+    draws = draws if len(samples) != len(test) else 1
+    picks = [(np.sort(rng.permutation(len(samples))[:n]), np.sort(rng.permutation(len(test))[:n]))
+             for _ in range(draws)]
+    used = np.unique(np.concatenate([p for p, _ in picks]))
+    ss = np.zeros((len(samples), len(samples)))
+    ss[np.ix_(used, used)] = chamfer_matrix([samples[i] for i in used])
+    cov = [coverage(st[np.ix_(p, t)]) for p, t in picks]
+    nna = [one_nna(ss[np.ix_(p, p)], tt[np.ix_(t, t)], st[np.ix_(p, t)]) for p, t in picks]
+    return Scores(mmd(st), coverage(st), float(np.mean(nna)), jsd(samples, test), len(samples),
+                  float(np.mean(cov)), float(np.std(cov)), float(np.std(nna)), draws)

@@ -6,9 +6,11 @@ its peak memory is its own: seconds and peak resident memory (MiB) for
 ``convert --collision hull`` and for ``validate`` of what it wrote. The chain
 is a snake of boxes, each turning +-0.3 rad on the end of the one before, about
 z and -z in turn, so that with every joint at one limit it zigzags instead of
-coiling onto itself: it passes every check, and what is measured is the
-validator's cost, not that of measuring ever more contacts. The mesh is an
-icosphere with faces split until it has at least 2M, on an arm beside a box.
+coiling onto itself: no two boxes touch, and what is measured is the
+validator's cost, not that of measuring ever more contacts. Each converted
+chain is validated once more with every joint damping set to 0, which tells
+whether a failing drive is the damping's doing. The mesh is an icosphere
+with faces split until it has at least 2M, on an arm beside a box.
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -87,15 +91,23 @@ def _timed(command: list[str], log: Path) -> dict:
             **({"tail": log.read_text()[-600:]} if rc not in (0, 1) else {})}
 
 
-def run_case(name: str, folder: Path) -> dict:
-    """``convert --collision hull`` then ``validate`` of ``folder``, each in a fresh process."""
+def run_case(name: str, folder: Path, undamped: bool = False) -> dict:
+    """``convert --collision hull`` then ``validate`` of ``folder``, each in a fresh process; with
+    ``undamped``, also ``validate`` of the converted folder with every joint damping set to 0."""
     artiaug = str(Path(sys.executable).with_name("artiaug"))
     out = folder.parent / f"{name}-converted"
     converted = _timed([artiaug, "convert", str(folder), str(out), "--collision", "hull"],
                        folder.parent / f"{name}-convert.log")
     validated = _timed([artiaug, "validate", str(out), "--report", str(folder.parent / f"{name}.json")],
                        folder.parent / f"{name}-validate.log")
-    return {"case": name, "convert": converted, "validate": validated}
+    result = {"case": name, "convert": converted, "validate": validated}
+    if undamped:
+        bare = folder.parent / f"{name}-undamped"
+        shutil.copytree(out, bare)
+        urdf = bare / "mobility.urdf"
+        urdf.write_text(re.sub(r'<dynamics damping="[^"]*"', '<dynamics damping="0"', urdf.read_text()))
+        result["validate_undamped"] = _timed([artiaug, "validate", str(bare)], folder.parent / f"{name}-bare.log")
+    return result
 
 
 def main() -> None:
@@ -108,7 +120,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="artiaug-load-") as tmp:
         for joints in (int(j) for j in args.chains.split(",") if j):
             results.append({"joints": joints, **run_case(f"chain-{joints}", chain(Path(tmp) / f"chain-{joints}",
-                                                                                  joints))})
+                                                                                  joints), undamped=True)})
         if args.faces:
             folder, faces = dense(Path(tmp) / "dense", args.faces)
             results.append({"faces": faces, **run_case("dense", folder)})

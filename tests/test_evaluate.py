@@ -28,6 +28,7 @@ def test_evaluate_scores_every_method_against_the_held_out_objects(tmp_path: Pat
     for r in summary["results"]:
         s = r["scores"]
         assert s["mmd"] >= 0 and 0 <= s["cov"] <= 1 and 0 <= s["nna"] <= 1 and 0 <= s["jsd"] <= 1
+        assert 0 <= s["cov_balanced"] <= 1 and s["cov_sd"] >= 0 and s["nna_sd"] >= 0 and s["draws"] >= 1
         if r["method"] == "shots":
             assert r["attempted"] == 3
         elif r["method"] == "uncorrected":  # 2 codes per shot, as drawn, every one scored
@@ -48,3 +49,14 @@ def test_evaluate_scores_every_method_against_the_held_out_objects(tmp_path: Pat
     assert alone.exit_code == 0, alone.output
     again = json.loads((tmp_path / "alone" / "evaluation.json").read_text())["summary"]["results"]
     assert [r["scores"] for r in again] == [r["scores"] for r in summary["results"] if r["method"] == "scaling"]
+    # scored again from what the run left, nothing made anew: the same scores
+    rescored = runner.invoke(app, ["evaluate", str(tmp_path / "data"), "--category", "Scissors", "--settings",
+                                   str(settings), "--out", str(tmp_path / "alone"), "--work", str(tmp_path / "none"),
+                                   "--seeds", "0", "--device", "cpu", "--methods", "scaling", "--score-only"])
+    assert rescored.exit_code == 0, rescored.output
+    assert json.loads((tmp_path / "alone" / "evaluation.json").read_text())["summary"]["results"] == again
+    assert not (tmp_path / "none" / "bases.pt").exists()
+    missing = runner.invoke(app, ["evaluate", str(tmp_path / "data"), "--category", "Scissors", "--settings",
+                                  str(settings), "--out", str(tmp_path / "alone"), "--work", str(tmp_path / "work"),
+                                  "--seeds", "1", "--methods", "scaling", "--score-only"])
+    assert missing.exit_code == 2 and "without --score-only" in missing.output

@@ -77,3 +77,25 @@ def test_jsd_and_coverage_bounds(family):
     flat = [normalise(s * [1.0, 1.0, 0.01]) for s in shapes]
     assert 0.0 < jsd(flat, shapes) <= 1.0
     assert coverage(chamfer_matrix(shapes[:3], shapes)) <= 3 / len(shapes)
+
+
+def test_balanced_coverage_does_not_grow_with_the_number_of_samples(family):
+    """Five jittered copies of each of 8 test shapes cover all 8 with every sample, but only about two
+    thirds with as many samples as test shapes (1 - (7/8)^8 of them on average, drawn without
+    replacement a little more); the 8 shapes themselves, once each, cover all 8 both ways; 3 of them
+    cover 3 of 8 over every test shape, and most of 3 test shapes drawn at random."""
+    rng, shapes = family
+    test = shapes[:8]
+    copies = [normalise(s + rng.normal(0, 1e-3, s.shape)) for s in test for _ in range(5)]
+    many = score(copies, test, np.random.default_rng(1))
+    assert many.cov == 1.0 and many.draws == 100
+    assert 0.55 < many.cov_balanced < 0.8 and many.cov_sd > 0
+    once = score(list(test), test, np.random.default_rng(1))
+    assert once.cov == once.cov_balanced == 1.0 and once.draws == 1 and once.cov_sd == 0.0
+    few = score(test[:3], test, np.random.default_rng(1))  # fewer samples than test shapes: 3 of the 8 drawn
+    assert few.cov == pytest.approx(3 / 8) and few.cov_balanced > 0.5 and few.draws == 100
+
+
+def test_a_set_matrix_is_the_same_measured_once_per_pair(family):
+    _, shapes = family
+    np.testing.assert_allclose(chamfer_matrix(shapes[:5]), chamfer_matrix(shapes[:5], shapes[:5]), atol=1e-15)

@@ -10,8 +10,9 @@ test set) and the same seeds:
 - ``ours``: synchronized codes.
 
 Generated samples are exported and validated exactly as ``augment`` does, so
-validity (the share that loads and passes the sweep) is measured alongside
-the distribution metrics, which are computed on every attempted sample.
+validity (the share delivered) is measured alongside the distribution
+metrics, which are computed on the accepted samples (every draw for
+``uncorrected``), COV and 1-NNA also balanced (see :mod:`artiaug.metrics`).
 """
 
 from __future__ import annotations
@@ -25,12 +26,12 @@ import numpy as np
 from artiaug.errors import ArtiaugError
 from artiaug.io.dataset import load_object
 from artiaug.io.paths import keep_apart
-from artiaug.io.workfolder import EVALUATION_FILE, write_json
-from artiaug.metrics import Scores, object_cloud, score
+from artiaug.io.workfolder import EVALUATION_FILE, REPORT_FILE, write_json
+from artiaug.metrics import DRAWS, Scores, object_cloud, score
 from artiaug.settings import Settings
 from artiaug.stages import Progress, Stages, quiet, seeded_rng
 from artiaug.stages.ingest import default_work, ingest, split
-from artiaug.stages.sample import sample
+from artiaug.stages.sample import read_report, sample
 from artiaug.stages.sync import sync
 from artiaug.stages.train import fit_shots
 
@@ -76,9 +77,11 @@ class Evaluation:
     seconds: float = 0.0
 
     def mean(self, method: str) -> dict[str, float | None]:
+        """Each score's mean over the seeds (a balanced one's spread: the mean of its per-seed standard
+        deviations over the draws), validity and first try as shares of the attempts, APD."""
         mine = [r for r in self.results if r.method == method]
         out: dict[str, float | None] = {k: float(np.mean([getattr(r.scores, k) for r in mine]))
-                                        for k in ("mmd", "cov", "nna", "jsd")}
+                                        for k in ("mmd", "cov", "cov_balanced", "cov_sd", "nna", "nna_sd", "jsd")}
         valid = [r.validity for r in mine if r.validity is not None]
         out["validity"] = float(np.mean(valid)) if valid else None
         first = [r.first_try / r.attempted for r in mine if r.first_try is not None and r.attempted]
@@ -88,12 +91,15 @@ class Evaluation:
         return out
 
     def table(self) -> str:
-        """Markdown table: MMD x10^3, COV %, 1-NNA %, JSD over the accepted samples, first-try and
-        corrected validity % of the attempts, APD x10^2; means over the seeds."""
+        """Markdown table: MMD x10^3, COV % (every sample; balanced, with its spread), 1-NNA % (balanced),
+        JSD over the accepted samples, first-try and corrected validity % of the attempts, APD x10^2;
+        means over the seeds."""
         lines = [f"**{self.category}** ({len(self.shots)} shots, {len(self.test)} test objects, "
-                 f"{self.per_shape} accepted samples asked per shot, seeds {', '.join(map(str, self.seeds))})", "",
-                 "| method | MMD ×10³ ↓ | COV % ↑ | 1-NNA % ↓ | JSD ↓ | first try % ↑ | valid % ↑ | APD ×10² ↓ |",
-                 "|---|---|---|---|---|---|---|---|"]
+                 f"{self.per_shape} accepted samples asked per shot, seeds {', '.join(map(str, self.seeds))}; "
+                 f"balanced: as many samples as test objects, {DRAWS} draws, mean ± standard deviation)", "",
+                 "| method | MMD ×10³ ↓ | COV % ↑ | COV % balanced ↑ | 1-NNA % balanced ↓ | JSD ↓ | first try % ↑ "
+                 "| valid % ↑ | APD ×10² ↓ |",
+                 "|---|---|---|---|---|---|---|---|---|"]
         for method in METHODS:
             if not any(r.method == method for r in self.results):
                 continue
@@ -103,7 +109,9 @@ class Evaluation:
                 return "-" if m[key] is None else f"{100 * m[key]:.1f}"
 
             apd = "-" if m["apd"] is None else f"{100 * m['apd']:.3f}"
-            lines.append(f"| {method} | {1e3 * m['mmd']:.3f} | {100 * m['cov']:.1f} | {100 * m['nna']:.1f} | "
+            lines.append(f"| {method} | {1e3 * m['mmd']:.3f} | {100 * m['cov']:.1f} "
+                         f"| {100 * m['cov_balanced']:.1f} ± {100 * m['cov_sd']:.1f} "
+                         f"| {100 * m['nna']:.1f} ± {100 * m['nna_sd']:.1f} | "
                          f"{m['jsd']:.4f} | {share('first_try')} | {share('validity')} | {apd} |")
         return "\n".join(lines) + "\n"
 
@@ -121,11 +129,13 @@ def clouds(folders: list[Path], seed: int, progress: Progress | None = None) -> 
 
 def evaluate(data: Path, category: str, out: Path, settings: Settings, *, work: Path | None = None,
              seeds: list[int] | None = None, methods: tuple[str, ...] = METHODS, device: str = "auto",
-             stages: Stages | None = None) -> Evaluation:
+             stages: Stages | None = None, score_only: bool = False) -> Evaluation:
     """Score every method against the held-out objects; write ``out/evaluation.json`` and ``out/<category>.md``.
 
     The bases are fine-tuned once (seed ``settings.seed``); each seed then
-    synchronizes, samples and scores anew.
+    synchronizes, samples and scores anew. With ``score_only``, the samples an
+    earlier evaluation left in ``out`` are scored again as they are (after a
+    change to the metrics), and nothing is trained, synchronized or sampled.
     """
 
     for method in methods:
@@ -143,7 +153,8 @@ def evaluate(data: Path, category: str, out: Path, settings: Settings, *, work: 
         raise ArtiaugError(f"no held-out objects of '{category}' left after {len(shots)} shots", path=data,
                            element="--shots", fix="use fewer shots or more objects")
     folders = ingested.folders
-    fit_shots(work, ingested, shots, settings, device, stages)
+    if not score_only:
+        fit_shots(work, ingested, shots, settings, device, stages)
     test = clouds([folders[t] for t in test_ids], 0, stages("test clouds", len(test_ids)))
     result = Evaluation(category, shots, test_ids, settings.per_shape, list(seeds))
     for seed in seeds:
@@ -152,7 +163,7 @@ def evaluate(data: Path, category: str, out: Path, settings: Settings, *, work: 
             result.results.append(MethodResult("shots", seed, score(given, test, seeded_rng(seed, "score", "shots")),
                                                len(shots), None))
         run = replace(settings, seed=seed)
-        if any(m in methods for m in ("independent", "ours")):
+        if not score_only and any(m in methods for m in ("independent", "ours")):
             sync(work, shots, run.sync, seed=seed, blend=run.blend, device=device,
                  progress=stages(f"sync {seed}", len(shots)))
         for method in methods:
@@ -161,8 +172,12 @@ def evaluate(data: Path, category: str, out: Path, settings: Settings, *, work: 
             target = out / method / f"seed{seed}"
             mine = (replace(run, attempts=1, trim=False, correct=replace(run.correct, enabled=False))
                     if method == UNCORRECTED else run)
-            records = sample(work, {s: folders[s] for s in shots}, target, mine, MODE[method],
-                             progress=stages(f"{method} {seed}", len(shots) * run.per_shape))
+            if score_only and not (target / REPORT_FILE).is_file():
+                raise ArtiaugError(f"no {method} samples of seed {seed} to score", path=target, element="--score-only",
+                                   fix="run the same evaluate without --score-only first")
+            records = read_report(target).samples if score_only else sample(
+                work, {s: folders[s] for s in shots}, target, mine, MODE[method],
+                progress=stages(f"{method} {seed}", len(shots) * run.per_shape))
             paths = [Path(r.path) for r in records if r.passed or method == UNCORRECTED]
             if not paths:
                 raise ArtiaugError(f"no {method} sample of seed {seed} was accepted in {len(records)} attempts",
