@@ -230,6 +230,29 @@ def test_a_long_chain_is_swept_against_its_nearest_joints_and_driven_to_every_li
     assert "sweeping joint_13" in notes and "driving joint_0" in notes and "driving joint_13" in notes
 
 
+
+def test_a_long_damped_chain_is_driven_to_every_limit_though_mujoco_integrates_its_damping_implicitly(
+        tmp_path: Path):
+    """``convert`` damps every joint (its inertia about the axis over 1 s); MuJoCo's Euler step solves
+    (M + h D) qacc = force, so a servo that asks for M qacc alone stops a 40-joint chain's joints at 77% to
+    88% of their limits; asking for (M + h D) qacc, every joint reaches both limits, as with the damping
+    integrated explicitly."""
+    import mujoco
+
+    from artiaug.validate.report import AssetReport
+    from artiaug.validate.run import dynamics
+
+    out = convert(_chain(tmp_path / "c", 40), tmp_path / "out", collision="hull")
+    for explicit in (False, True):
+        model = load_mujoco(out / "mobility.urdf")
+        assert model.dof_damping.min() > 0
+        if explicit:
+            model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
+        report = AssetReport(path=str(out), diagonal=1.0)
+        dynamics(model, ValidateConfig(pybullet=False), report)
+        assert report.check("dynamics").passed, report.check("dynamics").detail
+
+
 def test_a_few_joints_are_each_swept_against_all_the_others(tmp_path: Path):
     from artiaug.validate.run import movable_joints, neighbours
 

@@ -772,6 +772,12 @@ def dynamics(model, config: ValidateConfig, report: AssetReport, progress: Note 
     dadr = np.array([o.dof for o in joints], dtype=np.int64)
     held = np.array([o.start for o in joints])
     wanted, force = np.zeros(model.nv), np.zeros(model.nv)
+    # MuJoCo integrates joint damping implicitly (Euler unless told not to, and the implicit integrators):
+    # it solves (M + h D) qacc = force, so the servo asks for (M + h D) times the acceleration it wants
+    implicit = model.opt.integrator != mujoco.mjtIntegrator.mjINT_RK4 and not (
+        model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+        and model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
+    damping = model.opt.timestep * model.dof_damping if implicit else np.zeros(model.nv)
     try:
         for k, j in enumerate(joints):
             goals = [("turn", 2 * np.pi)] if j.continuous else [("lower", j.lower), ("upper", j.upper)]
@@ -792,7 +798,7 @@ def dynamics(model, config: ValidateConfig, report: AssetReport, progress: Note 
                     mujoco.mj_step1(model, data)
                     wanted[dadr] = omega**2 * (target - data.qpos[qadr]) - 2 * omega * data.qvel[dadr]
                     mujoco.mj_mulM(model, data, force, wanted)
-                    data.qfrc_applied[:] = force + data.qfrc_bias - data.qfrc_passive
+                    data.qfrc_applied[:] = force + damping * wanted + data.qfrc_bias - data.qfrc_passive
                     mujoco.mj_step2(model, data)
                     if not (np.isfinite(data.qpos).all() and np.isfinite(data.qvel).all()):
                         problems.append(f"NaN in the state at step {step} driving {j.name} to {label}")
