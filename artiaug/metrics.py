@@ -66,15 +66,16 @@ def chamfer_matrix(a: list[np.ndarray], b: list[np.ndarray] | None = None) -> np
     """(|a|, |b|) squared Chamfer distances between every cloud of ``a`` and every cloud of ``b``; without
     ``b``, (|a|, |a|) between the clouds of ``a`` (each pair measured once)."""
     trees_a = [cKDTree(x) for x in a]
-    trees_b = trees_a if b is None else [cKDTree(x) for x in b]
-    b = a if b is None else b
+    if b is None:
+        out = np.zeros((len(a), len(a)))
+        for i, j in zip(*np.triu_indices(len(a), 1), strict=True):
+            out[i, j] = _chamfer(a[i], trees_a[i], a[j], trees_a[j])
+        return out + out.T
+    trees_b = [cKDTree(x) for x in b]
     out = np.zeros((len(a), len(b)))
     for i, (pa, ta) in enumerate(zip(a, trees_a, strict=True)):
         for j, (pb, tb) in enumerate(zip(b, trees_b, strict=True)):
-            if trees_b is trees_a and j < i:
-                out[i, j] = out[j, i]
-            elif not (trees_b is trees_a and j == i):
-                out[i, j] = _chamfer(pa, ta, pb, tb)
+            out[i, j] = _chamfer(pa, ta, pb, tb)
     return out
 
 

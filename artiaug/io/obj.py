@@ -58,8 +58,8 @@ def read_obj(path: Path, root: Path) -> SurfaceMesh:
             continue
         key, *more = line.split(None, 1)  # any whitespace separates, tabs included
         rest = more[0] if more else ""
-        if key == "f":
-            faces.add(rest, current, lineno, (len(verts), len(uvs), len(normals)))
+        if key == "f":  # the counts so far matter only to an index that counts back (negative)
+            faces.add(rest, current, lineno, (len(verts), len(uvs), len(normals)) if "-" in rest else None)
         elif key == "v":
             parts = rest.split()
             if len(parts) < 3:
@@ -146,8 +146,8 @@ class _Faces:
     lines: array = field(default_factory=lambda: array("q"))
     before: dict[int, tuple[int, int, int]] = field(default_factory=dict)
 
-    def add(self, rest: str, material: int, lineno: int, before: tuple[int, int, int]) -> None:
-        if "-" in rest:
+    def add(self, rest: str, material: int, lineno: int, before: tuple[int, int, int] | None) -> None:
+        if before is not None:
             self.before[len(self.rests)] = before
         self.rests.append(rest)
         self.materials.append(material)
@@ -163,12 +163,14 @@ class _Faces:
         first = self.rests[0].split()
         form = _triangle_form(first[0]) if first else None
         bulk = np.zeros(count, bool)
+        text = "\n".join(self.rests)
         if form is not None:
             pattern, fields = form
-            if re.fullmatch(rf"(?:{pattern.pattern}\n)*{pattern.pattern}", "\n".join(self.rests)):
+            if re.fullmatch(rf"(?:{pattern.pattern}\n)*{pattern.pattern}", text):
                 bulk[:] = True
             else:
                 bulk = np.array([pattern.fullmatch(rest) is not None for rest in self.rests], bool)
+                text = "\n".join(rest for rest, b in zip(self.rests, bulk, strict=True) if b)
         per_face = np.ones(count, np.int64)  # triangles of each face
         general = {int(f): self._corners(int(f), totals, path) for f in np.flatnonzero(~bulk)}
         for f, corners in general.items():
@@ -176,8 +178,7 @@ class _Faces:
         offsets = np.concatenate([[0], np.cumsum(per_face)])
         out = np.full((int(offsets[-1]), 3, 3), -1, np.int64)
         if form is not None and bulk.any():
-            text = "\n".join(rest for rest, b in zip(self.rests, bulk, strict=True) if b).replace("/", " ")
-            numbers = np.fromstring(text, dtype=np.int64, sep=" ").reshape(-1, 3, len(fields))
+            numbers = np.fromstring(text.replace("/", " "), dtype=np.int64, sep=" ").reshape(-1, 3, len(fields))
             if (numbers < 1).any():  # 0 is no OBJ index
                 raise MeshError(f"face refers to {_KINDS[fields[int(np.argwhere(numbers < 1)[0, 2])]]} 0, which "
                                 f"does not exist", path=path, fix="fix or re-export the mesh")

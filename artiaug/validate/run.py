@@ -570,9 +570,10 @@ def sweep(model, config: ValidateConfig, report: AssetReport, reference: StartDe
     for j in joints:
         rest[j.qpos] = j.rest
     if reference is not None:
-        report.seats = {f"{a}|{b}": 0.0 for a, b in seat_pairs(reference)}
-        for (a, b), c in seat_contacts(model, data, rest, seat_pairs(reference), SEAT_REACH * diagonal).items():
-            report.seats[f"{a}|{b}"] = c.depth / diagonal
+        pairs = seat_pairs(reference)
+        apart = seat_contacts(model, data, rest, pairs, SEAT_REACH * diagonal)
+        report.seats = {f"{a}|{b}": apart[(a, b)].depth / diagonal if (a, b) in apart else 0.0
+                        for a, b in sorted(pairs)}
     report.rest_contacts = {}
     for pair, c in _measure(config)(model, data, rest).items():
         a, b = _body_pair(model, pair)
@@ -830,7 +831,7 @@ REACH = 0.05
 """How close (share of its range) a driven joint must come to the limit it is driven to."""
 
 SEAT_REACH = 0.1
-"""How far apart (share of the diagonal) :func:`seat_gaps` measures two bodies; farther reads as this."""
+"""How far apart (share of the diagonal) :func:`seat_contacts` measures two bodies; farther reads as this."""
 
 
 def validate_asset(folder: Path, config: ValidateConfig | None = None,
