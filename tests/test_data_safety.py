@@ -295,3 +295,26 @@ def test_convert_writes_nothing_that_mujoco_cannot_load(tmp_path: Path, monkeypa
     assert not (tmp_path / "out").exists() and not _staging(tmp_path)
     monkeypatch.undo()
     assert convert_stage.convert(tmp_path / "src", tmp_path / "out", collision="hull").is_dir()
+
+
+# the zip entry the test holds open is closed by the collector after its file, which Python reports
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_an_interrupt_while_an_artefact_is_written_stays_an_interrupt_and_leaves_nothing(tmp_path: Path,
+                                                                                      monkeypatch):
+    """Ctrl-C inside numpy's write of an .npz leaves a zip entry open, and closing the zip then raises
+    a ValueError in its place, a traceback instead of the one line of an interrupt: the interrupt is
+    raised again, and neither the artefact nor its temporary file is left."""
+    import zipfile
+
+    from artiaug.io.pieces import save_npz
+
+    opened, handles = zipfile.ZipFile.open, []
+
+    def interrupted(self, *args, **kwargs):
+        handles.append(opened(self, *args, **kwargs))  # the entry is open for writing, and Ctrl-C arrives
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(zipfile.ZipFile, "open", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        save_npz(tmp_path / "pieces.npz", a=np.zeros(3))
+    assert not list(tmp_path.iterdir())

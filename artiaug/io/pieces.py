@@ -36,7 +36,14 @@ def save_npz(path: Path, **arrays: np.ndarray) -> None:
 
     def write(tmp: Path) -> None:
         with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
+            try:
+                np.savez(fh, **arrays)
+            except ValueError as exc:
+                # an interrupt inside an array's write leaves its zip entry open, and closing the zip
+                # then raises this ValueError in the interrupt's place: the interrupt is what happened
+                if isinstance(exc.__context__, BaseException) and not isinstance(exc.__context__, Exception):
+                    raise exc.__context__ from None
+                raise
 
     atomic_file(path, write)
 
