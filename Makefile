@@ -79,6 +79,9 @@ bench: venv
 	  --out benchmarks/results/margin-0.25.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --work work/bench-hinge \
 	  --out benchmarks/results/correct-seed0.json
+	# trims where contact reaches the tolerance instead of the correction's margin, at seed 0
+	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --set trim_margin=0 \
+	  --work work/bench-hinge --out benchmarks/results/trim-margin-0.json
 	# the physics term in fine-tuning (L_phy), at seed 0 with the paper's weight and ten times it: kept off
 	for w in 1 10; do \
 	  $(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --categories Scissors,Laptop,Bucket --demo "" \

@@ -40,6 +40,7 @@ from artiaug.io.workfolder import (
     SHEET_DIR,
     SYNC_FILE,
     TRAIN_FILE,
+    TUNE_FILE,
     read_json,
     write_json,
 )
@@ -761,3 +762,33 @@ def evaluate(
                      score_only=score_only)
     console.print(result.table(), highlight=False)
     console.print(f"{result.seconds:.0f} s; wrote {out / 'evaluation.json'} and {out / (category + '.md')}")
+
+
+@app.command()
+@_command
+def tune(
+    data: Annotated[Path, typer.Argument(help="PartNet-Mobility dataset/ folder.")],
+    category: Annotated[str, typer.Option(help="Category (meta.json model_cat).")],
+    grid: Annotated[list[str], typer.Option(help="SETTING=VALUE,VALUE...: an [augment] field or table.field "
+                                                 "(sync.spread=1,3,5); repeat for more settings.")],
+    out: Annotated[Path | None, typer.Option(help="Output folder (default: out/tune/<Category>).")] = None,
+    work: WorkOption = None,
+    shots: Annotated[int | None, typer.Option(min=3, help="Training objects (the evaluation's split).")] = None,
+    draws: Annotated[int, typer.Option(min=1, help="Codes drawn per shot in each fold.")] = 40,
+    seed: Annotated[int | None, typer.Option(min=0, help="Random seed (default: settings).")] = None,
+    settings: SettingsOption = None,
+    device: DeviceOption = "auto",
+) -> None:
+    """Choose settings by leave-one-shot-out among the training shots, never looking at the test objects."""
+    # deferred: it loads torch (seconds), which --help and the light commands do without
+    from artiaug.stages.tune import parse_grid
+    from artiaug.stages.tune import tune as run
+
+    resolved = load_settings(category, settings, shots=shots, seed=seed)
+    out = out or Path("out") / "tune" / category
+    with _stages() as start:
+        result = run(data, category, out, resolved, parse_grid(grid), work=work, draws=draws, device=device,
+                     stages=start)
+    console.print(result.table(), highlight=False)
+    console.print(result.toml(), highlight=False, markup=False)
+    console.print(f"{result.seconds:.0f} s; wrote {out / TUNE_FILE}")

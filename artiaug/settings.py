@@ -3,7 +3,7 @@
 A file may hold any of these tables (every key optional)::
 
     [augment]    shots, per_shape, seed, blend, hinge, axis_span, unturn, wire, plate, min_quality, max_redraws,
-                 sheet, attempts, trim, min_kept, form
+                 sheet, attempts, trim, min_kept, trim_margin, form
     [correct]    any field of CorrectConfig (enabled, steps, margin, aim, ...)
     [decompose]  any field of DecomposeConfig: CoACD's arguments by CoACD's names (threshold,
                  max_convex_hull, preprocess_resolution, ...), and any other of them in a
@@ -99,6 +99,11 @@ class Settings:
             sample still failing, if every trimmed joint keeps at least ``min_kept`` of its
             reference's range (recorded in the sample's ``meta.json``).
         min_kept: see ``trim``.
+        trim_margin: a trim counts contact as begun at the correction's margin (its share of the
+            validation tolerance), not at the tolerance itself: a trimmed range then passes with the
+            same room to spare as a corrected shape, and a reference whose own range is trimmed
+            (where the data itself collides) hands its samples that room, instead of ranges that
+            end where the reference is a hair within the tolerance and most samples a hair beyond.
         form: reject a sample whose moving part is more distorted, or farther from its joint, than
             every reconstruction of the shots from its reference (:class:`artiaug.fidelity.FormLimits`);
             random scaling, which has no reconstructions, is not held to it. Off by default: on
@@ -129,6 +134,7 @@ class Settings:
     attempts: int = 4
     trim: bool = True
     min_kept: float = 0.5
+    trim_margin: bool = True
     form: bool = False
     damping_time: float = 1.0
     mjcf: bool = False
@@ -142,6 +148,13 @@ class Settings:
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    @property
+    def trim_share(self) -> float:
+        """The share of the validation tolerance beyond which a trim counts contact as begun (see
+        ``trim_margin``), whether correction is on or not, so that a sample drawn with correction off
+        starts from the same reference as one drawn with it."""
+        return self.correct.margin if self.trim_margin else 1.0
 
 
 def pipelines_dir() -> Path | None:
@@ -191,6 +204,36 @@ def _values(defaults: Any, values: dict[str, Any], path: Path, name: str) -> dic
     return {key: _typed(getattr(defaults, key), value, key, path, name) for key, value in values.items()}
 
 
+TABLES = {"decompose": DecomposeConfig, "train": TrainSettings, "sync": SyncConfig, "validate": ValidateConfig,
+          "correct": CorrectConfig}
+"""The settings file's tables besides ``[augment]``, each the dataclass it fills."""
+
+
+def with_setting(settings: Settings, key: str, text: str, element: str = "--grid") -> Settings:
+    """``settings`` with one setting changed: ``key`` an ``[augment]`` field (``blend``) or ``table.field``
+    (``sync.spread``), ``text`` its value written as in a settings file (``3``, ``1e-5``, ``true``),
+    checked and typed as the file's would be."""
+    table, _, name = key.rpartition(".")
+    if table and table not in TABLES:
+        raise ArtiaugError(f"unknown table '{table}' in '{key}'", element=element,
+                           fix=f"use augment fields or {', '.join(TABLES)}")
+    try:
+        value = tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        raise ArtiaugError(f"'{key}' = {text!r} is not a value", element=element,
+                           fix="write a number or true/false") from None
+    where = Path(element)
+    if not table:
+        if name in ("category", "source", *TABLES):
+            raise ArtiaugError(f"'{name}' cannot be set here", element=element, fix="use another setting")
+        return replace(settings, **_values(settings, {name: value}, where, "augment"))
+    section = getattr(settings, table)
+    try:
+        return replace(settings, **{table: replace(section, **_values(section, {name: value}, where, table))})
+    except ArtiaugError as exc:  # a config's own check of its values
+        raise ArtiaugError(str(exc), element=element, fix="see the settings in the README") from exc
+
+
 def load_settings(category: str, path: Path | None = None, **overrides: Any) -> Settings:
     """Settings of ``category``: ``path`` (or ``pipelines/<category>.toml`` when it exists) over defaults,
     then ``overrides`` (augment-level fields given on the command line; ``None`` values ignored)."""
@@ -208,14 +251,12 @@ def load_settings(category: str, path: Path | None = None, **overrides: Any) -> 
                                fix="check the path") from exc
         except tomllib.TOMLDecodeError as exc:
             raise ArtiaugError(f"not valid TOML ({exc})", path=path, fix="fix the syntax") from exc
-        tables = {"decompose": DecomposeConfig, "train": TrainSettings, "sync": SyncConfig,
-                  "validate": ValidateConfig, "correct": CorrectConfig}
         for key in data:
-            if key not in (*tables, "augment"):
+            if key not in (*TABLES, "augment"):
                 raise ArtiaugError(f"unknown table [{key}]", path=path, element=f"[{key}]",
-                                   fix=f"use {', '.join(['augment', *tables])}")
+                                   fix=f"use {', '.join(['augment', *TABLES])}")
         change: dict[str, Any] = {"source": str(path)}
-        for key, cls in tables.items():
+        for key, cls in TABLES.items():
             if key in data:
                 values = _values(cls(), data[key], path, key)
                 try:
@@ -225,7 +266,7 @@ def load_settings(category: str, path: Path | None = None, **overrides: Any) -> 
                                        fix="see the settings in the README") from exc
         top = data.get("augment", {})
         for key in top:
-            if key in ("category", "source", *tables):
+            if key in ("category", "source", *TABLES):
                 raise ArtiaugError(f"'{key}' cannot be set here", path=path, element="[augment]",
                                    fix="set it on the command line or in its own table")
         change.update(_values(settings, top, path, "augment"))

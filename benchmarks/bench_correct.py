@@ -15,7 +15,8 @@ worst part distortion and joint gap of each accepted sample
 (:mod:`artiaug.fidelity`), and how far apart the bodies that touch at rest in
 its reference are in it (the seats: how many draws lift a part off, how many
 accepted samples are apart beyond :data:`APART`); and the APD of the shots
-themselves, validated as sampling validates against them. Categories
+themselves, validated as sampling validates against them, and the share of
+each shot's own joint ranges trimmed where its parts collide. Categories
 without a settings file run on the defaults: nothing was tuned on them; the
 ``--demo`` categories (Eyeglasses) run on the built-in demo objects.
 """
@@ -146,9 +147,14 @@ def main() -> None:
             entry[method] = {**_method(records), "seconds": round(time.perf_counter() - t, 1)}
         # the shots themselves, as sampling validates against them (joint ranges trimmed where their own parts
         # collide): the APD that keeping a reference's contacts as they are comes to
-        own = [validate_asset(f, settings.validate, reference=f).apd
-               for f in sorted((work / "work" / REFERENCE_DIR).iterdir()) if f.name in shots]
+        references = [f for f in sorted((work / "work" / REFERENCE_DIR).iterdir()) if f.name in shots]
+        own = [validate_asset(f, settings.validate, reference=f).apd for f in references]
         entry["apd_x100_references_mean"] = round(100 * float(np.mean(own)), 5)
+        # what each shot's own range gave up where its own parts collide: every sample of it starts there
+        entry["references_given_up"] = {
+            f.name: {j: round(r["given_up"], 4)
+                     for j, r in json.loads((f / "meta.json").read_text())["artiaug"]["trimmed"].items()}
+            for f in references}
         result["categories"][category] = entry
         result["peak_rss_mb"] = peak_rss_mb()
         args.out.parent.mkdir(parents=True, exist_ok=True)

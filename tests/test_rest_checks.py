@@ -234,6 +234,39 @@ def test_a_contact_only_when_two_legs_fold_trims_one_leg_or_is_left_out_by_the_s
     assert trim_limits(asset, pieces, owner, rest_only) == {}
 
 
+def test_a_trim_at_a_share_of_the_tolerance_stops_where_contact_reaches_that_share():
+    """The lid's arm swings into the base's wall towards -pi/2, deeper the further it turns: a trim at
+    the tolerance ends the range where the last state is within it; at half the tolerance (the
+    correction's margin) it ends sooner, with every state of the narrower sweep within half. A range
+    that passes is kept whole, however near the tolerance its contact comes."""
+    from artiaug.validate.trim import trim_limits
+
+    asset, pieces, owner = _hinge(-np.pi / 2, 0.0, arm=True)
+    pm = piece_model(asset, pieces, owner)
+    data = mujoco.MjData(pm.model)
+    mujoco.mj_kinematics(pm.model, data)
+    tol = CONFIG.tolerance * _diagonal(pm.model, data)
+    lowers = {}
+    for share in (1.0, 0.5):
+        trimmed = trim_limits(asset, pieces, owner, CONFIG, share=share)
+        lower, upper = trimmed["hinge"]
+        assert upper == 0.0 and -np.pi / 2 < lower < 0.0
+        after = piece_model(asset.with_limits(trimmed), pieces, owner).model
+        deepest = max((e.new for e in excesses(after, CONFIG) if not e.start), default=0.0)
+        assert 0.0 < deepest <= share * tol
+        lowers[share] = lower
+    assert lowers[1.0] < lowers[0.5]  # half the tolerance is reached sooner
+    passing = asset.with_limits({"hinge": (lowers[1.0], 0.0)})
+    after = piece_model(passing, pieces, owner).model
+    assert max(e.new for e in excesses(after, CONFIG) if not e.start) > 0.5 * tol
+    assert trim_limits(passing, pieces, owner, CONFIG, share=0.5) == {}
+    settings = load_settings("Scissors")
+    assert settings.trim_share == settings.correct.margin
+    assert dataclasses.replace(settings, trim_margin=False).trim_share == 1.0
+    assert dataclasses.replace(settings, correct=dataclasses.replace(settings.correct, enabled=False)).trim_share == (
+        settings.correct.margin)  # a draw with correction off starts from the same reference
+
+
 def test_an_unknown_state_of_the_other_joints_is_a_clear_error():
     with pytest.raises(ArtiaugError, match="limits or rest"):
         ValidateConfig(others="folded")

@@ -389,28 +389,32 @@ CORRECTABLE = frozenset({"sweep", "rest", "seat", "dynamics"})
 what they rest on)."""
 
 
-def trimmed_layout(lay: Layout, thickness: float, config: ValidateConfig) -> tuple[Layout, StartDepths]:
+def trimmed_layout(lay: Layout, thickness: float, config: ValidateConfig, share: float = 1.0
+                   ) -> tuple[Layout, StartDepths]:
     """``lay`` with its joint limits trimmed to where its own contact begins (where the data itself
-    collides), and the starting-pose contacts of its in-memory model with those limits."""
+    collides; beyond ``share`` of the tolerance), and the starting-pose contacts of its in-memory
+    model with those limits."""
     zero = [np.zeros_like(pp.points) for pp in lay.parts]
-    return _trimmed(lay, *compose(lay, zero, thickness), config)
+    return _trimmed(lay, *compose(lay, zero, thickness), config, share)
 
 
-def _trimmed(lay: Layout, asset: Asset, pieces: list[Hull], config: ValidateConfig) -> tuple[Layout, StartDepths]:
+def _trimmed(lay: Layout, asset: Asset, pieces: list[Hull], config: ValidateConfig, share: float
+             ) -> tuple[Layout, StartDepths]:
     """:func:`trimmed_layout` of ``lay`` composed undeformed as ``asset`` with ``pieces``."""
     memory = start_depths(piece_model(asset, pieces, lay.piece_link).model, config)
-    limits = trim_limits(asset, pieces, lay.piece_link, config, memory)
+    limits = trim_limits(asset, pieces, lay.piece_link, config, memory, share=share)
     if not limits:
         return lay, memory
     lay = replace(lay, asset=lay.asset.with_limits(limits))
     return lay, start_depths(piece_model(asset.with_limits(limits), pieces, lay.piece_link).model, config)
 
 
-def prepare_reference(work: Path, lay: Layout, thickness: float, config: ValidateConfig
+def prepare_reference(work: Path, lay: Layout, thickness: float, config: ValidateConfig, share: float = 1.0
                       ) -> tuple[Layout, StartDepths, StartDepths]:
     """The reference as samples are made from it: its joint limits trimmed to where its own contact
-    begins (where the data itself collides), exported with its work-folder pieces as samples are
-    (``work/references/<id>``, with what was trimmed in its ``meta.json``).
+    begins (where the data itself collides; beyond ``share`` of the tolerance), exported with its
+    work-folder pieces as samples are (``work/references/<id>``, with what was trimmed in its
+    ``meta.json``).
 
     Returns the layout with the trimmed limits and the starting-pose contacts that every sample
     is held to: of the exported folder (for validation) and of the in-memory
@@ -418,7 +422,7 @@ def prepare_reference(work: Path, lay: Layout, thickness: float, config: Validat
     """
     zero = [np.zeros_like(pp.points) for pp in lay.parts]
     untrimmed, pieces = compose(lay, zero, thickness)
-    lay, memory = _trimmed(lay, untrimmed, pieces, config)
+    lay, memory = _trimmed(lay, untrimmed, pieces, config, share)
     asset = untrimmed.with_limits({j.name: (j.lower, j.upper) for j in lay.asset.joints})
     folder = Path(work) / REFERENCE_DIR / lay.asset.object_id
     sim = make_sim_ready(asset, SimReadyConfig(), collisions=_pieces_by_link(asset, pieces, lay.piece_link))
@@ -469,7 +473,8 @@ class ReferenceState:
 
 def attempt(ref: ReferenceState, index: int, name: str, out: Path, settings: Settings) -> SampleRecord:
     """Draw sample ``index`` of a reference, export and validate it; where parts pass through each
-    other, (1) trim joint ranges that reach past the reference's own to where contact begins,
+    other, (1) trim joint ranges that reach past the reference's own to where contact begins (every
+    trim here at ``settings.trim_share`` of the tolerance),
     (2) correct the parameters (those of a passing sample too, where its deepest new contact is beyond
     the correction's margin: the corrected version replaces it only if it passes as well), (3) trim any
     range to where contact begins if each keeps at least ``settings.min_kept`` of the reference's,
@@ -503,7 +508,8 @@ def attempt(ref: ReferenceState, index: int, name: str, out: Path, settings: Set
 
     def retrim(keep: dict[str, tuple[float, float]] | None) -> dict[str, tuple[float, float]]:
         t = time.perf_counter()
-        limits = trim_limits(asset, pieces, lay.piece_link, settings.validate, ref.memory, keep)
+        limits = trim_limits(asset, pieces, lay.piece_link, settings.validate, ref.memory, keep,
+                             share=settings.trim_share)
         seconds[2] += time.perf_counter() - t
         return limits
 
@@ -623,7 +629,7 @@ def reference_state(work: Path, ref_id: str, folder: Path, mode: str, settings: 
     lay = reference_layout(work, ref_id, folder, settings.axis_span)
     reference = read_reference(work, ref_id) if mode != "scaling" else None
     thickness = piece_thickness(settings, lay.asset)
-    lay, starts, memory = prepare_reference(work, lay, thickness, settings.validate)
+    lay, starts, memory = prepare_reference(work, lay, thickness, settings.validate, settings.trim_share)
     gen = Generator.build(lay, reference, mode, settings)
     form = None
     if reference is not None and settings.form:

@@ -127,7 +127,7 @@ class TransferPhysics:
         for shot in sorted({r for r, _ in transfers}):
             lay = reference_layout(work, shot, folders[shot], settings.axis_span)
             thickness = piece_thickness(settings, lay.asset)
-            lay, _ = trimmed_layout(lay, thickness, settings.validate)
+            lay, _ = trimmed_layout(lay, thickness, settings.validate, settings.trim_share)
             shots[shot] = ShotPhysics.build(lay, thickness, settings.validate, settings.blend, settings.hinge,
                                             settings.unturn, settings.wire)
         return cls(shots, transfers)

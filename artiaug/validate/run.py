@@ -641,33 +641,38 @@ def _beyond(values: dict[str, float], limit: float) -> str:
     return ", ".join(f"{k} {v:.2%}" for k, v in values.items() if v > limit)
 
 
-def contact_free_limits(model, config: ValidateConfig, reference: StartDepths | None = None
+def contact_free_limits(model, config: ValidateConfig, reference: StartDepths | None = None, share: float = 1.0
                         ) -> dict[str, tuple[float, float]]:
-    """Limits trimmed to where contact begins: for every joint whose sweep fails with the other joints
-    at rest, the widest range about its start (rest clipped into the limits) over which no sweep
-    state of it, in any context, penetrates beyond the tolerance. Where every failure needs the
-    other joints away from rest (two legs that meet only when both fold), one trimmed joint clears
-    it: only the joint whose own trim keeps the largest share of its range is trimmed, further
-    towards its start where the other joints' sweeps still meet it (:func:`_clearing_range`).
-    Joints that pass keep their limits; a continuous joint is left as it is. A failing starting
-    pose cannot be trimmed away and is left for validation to report, and so is a joint with no
+    """Limits trimmed to where contact begins: for every joint whose sweep fails (beyond the tolerance)
+    with the other joints at rest, the widest range about its start (rest clipped into the limits)
+    over which no sweep state of it, in any context, penetrates beyond ``share`` of the tolerance
+    (a range cut where its contact is rising, with that much room left below the tolerance).
+    Where every failure needs the other joints away from rest (two legs that meet only when both
+    fold), one trimmed joint clears it: only the joint whose own trim keeps the largest share of its
+    range is trimmed, further towards its start where the other joints' sweeps still meet it beyond
+    the tolerance (:func:`_clearing_range`). Joints that pass keep their limits, however near the
+    tolerance their contact comes; a continuous joint is left as it is. A failing starting pose
+    cannot be trimmed away and is left for validation to report, and so is a joint with no
     contact-free values about its start."""
     import mujoco
 
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
     tol = config.tolerance * _diagonal(model, data)
-    bad: dict[str, list[float]] = {}
+    bad: dict[str, list[float]] = {}  # per swept joint, its states beyond the cut (share of the tolerance)
+    beyond: set[str] = set()  # joints with a state beyond the tolerance
     alone: set[str] = set()  # joints that fail with the others at rest
-    for e in excesses(model, config, reference, margin=tol):
+    for e in excesses(model, config, reference, margin=share * tol):
         if not e.start:
             bad.setdefault(e.joint, []).append(e.value)
-            if e.context == "rest":
-                alone.add(e.joint)
+            if e.new > tol:
+                beyond.add(e.joint)
+                if e.context == "rest":
+                    alone.add(e.joint)
     out = {}
     joints = {j.name: j for j in movable_joints(model)}
     for j in joints.values():
-        if j.continuous or j.name not in bad:
+        if j.continuous or j.name not in beyond:
             continue
         values = j.values(config.steps)
         failing = np.isin(values, bad[j.name])

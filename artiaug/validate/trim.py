@@ -22,19 +22,20 @@ Limits = dict[str, tuple[float, float]]
 
 
 def trim_limits(asset: Asset, pieces: list[Hull], piece_link: list[str], config: ValidateConfig,
-                reference: StartDepths | None = None, keep: Limits | None = None, rounds: int = 3) -> Limits:
+                reference: StartDepths | None = None, keep: Limits | None = None, rounds: int = 3,
+                share: float = 1.0) -> Limits:
     """The joints of ``asset`` (with collision ``pieces`` in the object frame at rest, each on the link
     named in ``piece_link``) whose ranges must be trimmed, with their new limits.
 
-    Each round trims every failing joint to where contact begins (see
-    :func:`~artiaug.validate.run.contact_free_limits`); rounds repeat while the narrower
+    Each round trims every failing joint to where contact begins, beyond ``share`` of the tolerance
+    (see :func:`~artiaug.validate.run.contact_free_limits`); rounds repeat while the narrower
     sweep finds more (a finer grid, other contexts). ``keep`` (joint -> range) is never
     trimmed into: contact there is the shape's to correct, not the range's.
     """
     limits: Limits = {}
     for _ in range(rounds):
         current = asset.with_limits(limits)
-        found = contact_free_limits(piece_model(current, pieces, piece_link).model, config, reference)
+        found = contact_free_limits(piece_model(current, pieces, piece_link).model, config, reference, share)
         changed = {}
         for name, (lo, hi) in found.items():
             j = current.joint(name)
