@@ -110,6 +110,13 @@ bench: venv
 	$(BIN)/python benchmarks/bench_augment.py --data $(SHARED) --category Laptop --out benchmarks/results/augment-Laptop.json \
 	  --sheets work/bench-sheets
 	cp work/bench-sheets/laptop-10125.png docs/images/laptop-10125-sheet.png
+	# settings chosen without the test objects: leave-one-shot-out among the shots (pipelines/Laptop.toml)
+	$(BIN)/artiaug tune $(SHARED) --category Laptop --grid sync.spread=1,3,5 --grid sync.fit_ridge=1e-3,1e-5 \
+	  --grid sync.fit_rounds=6,30 --draws 20 --out work/tune/Laptop --work work/tune/work-Laptop
+	cp work/tune/Laptop/tune.json benchmarks/results/tune-Laptop.json
+	$(BIN)/artiaug tune $(SHARED) --category Bucket --grid sync.spread=1,3,5 --draws 20 --out work/tune/Bucket \
+	  --work work/tune/work-Bucket
+	cp work/tune/Bucket/tune.json benchmarks/results/tune-Bucket.json
 	for c in Laptop Bucket; do \
 	  $(BIN)/artiaug evaluate $(SHARED) --category $$c --per-shape 40 --methods shots,scaling,uncorrected,ours \
 	    --out work/evaluate/$$c --work work/evaluate/work-$$c && \

@@ -40,15 +40,15 @@ class SyncConfig:
         covariance_reg: added to each covariance's diagonal; codes are whitened, so this
             is a fraction of their spread.
         spread: scale of the sampled codes' covariance (1: as fitted). A Gaussian fitted
-            to a handful of codes mostly falls between them; 3 reaches beyond the shots,
-            which covers held-out shapes better (docs/method.md, sampling).
+            to a handful of codes mostly falls between them; 3 reaches beyond the shots.
+            Laptop and Bucket, tuned by leave-one-shot-out (``artiaug tune``), take 5.
         ridge: relative Tikhonov weight of the least-squares solves, against rank loss.
         fit_ridge, fit_rounds: ridge weight and matching rounds of the per-piece
             coefficient fits y_m^i that the codes explain (see
             :func:`~artiaug.deform.fit.fit_coefficients`; training's by default). A
             lighter ridge with more rounds lets the weak basis directions that take
-            a piece to another shot's proportions through (``pipelines/Laptop.toml``);
-            a fit that would invert the piece still raises it.
+            a piece to another shot's proportions through; a fit that would invert
+            the piece still raises it.
     """
 
     code_dim: int | None = None
