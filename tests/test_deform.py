@@ -22,7 +22,6 @@ from artiaug.deform.network import BasisNetwork, NetworkConfig, load_checkpoint,
 from artiaug.deform.train import TrainConfig, mean_fit, prepare_pairs, train
 from artiaug.errors import ArtiaugError
 from artiaug.metrics import chamfer
-from artiaug.settings import load_settings
 from artiaug.simready import Hull, convex_hull
 from artiaug.stages.train import FINE_TUNE
 from artiaug.synchronize import SyncConfig
@@ -165,21 +164,22 @@ def test_a_warm_start_is_never_worse_and_never_inverts():
     assert _inverted(piece, bases, fit_coefficients(piece, bases, mirrored, start=flipping)) == 0
 
 
-def test_the_laptop_synchronization_fit_reaches_a_weak_basis_direction():
-    """A 10% stretch that only a weak basis gives: the default ridge damps it, Laptop's lighter one not."""
+def test_a_lighter_synchronization_fit_reaches_a_weak_basis_direction():
+    """A 10% stretch that only a weak basis gives: the default ridge damps it, a lighter one with more
+    rounds (``[sync] fit_ridge``, ``fit_rounds``) does not."""
     rng = np.random.default_rng(4)
     piece = prepare_piece(convex_hull(rng.uniform(-1, 1, (200, 3)) * [0.5, 0.2, 0.1], 0.0), 1024, rng)
     weak = np.zeros((1, 42, 3))
     weak[0, :, 0] = 0.002 * piece.cage[:, 0]  # a stretch along x, at 1/25 of the other bases' scale
     bases = np.concatenate([rng.normal(0, 0.05, (15, 42, 3)), weak])
     target = piece.points * [1.1, 1, 1]
-    default, laptop = SyncConfig(), load_settings("Laptop").sync
+    default, lighter = SyncConfig(), SyncConfig(fit_ridge=1e-5, fit_rounds=30)
 
     def stretch(z: np.ndarray) -> float:
         return float(np.ptp(deform(piece, bases, z)[:, 0]) / np.ptp(piece.points[:, 0]) - 1)
 
     assert stretch(fit_coefficients(piece, bases, target, default.fit_rounds, default.fit_ridge)) < 0.06
-    assert stretch(fit_coefficients(piece, bases, target, laptop.fit_rounds, laptop.fit_ridge)) > 0.09
+    assert stretch(fit_coefficients(piece, bases, target, lighter.fit_rounds, lighter.fit_ridge)) > 0.09
 
 
 def test_count_inverted():
