@@ -38,14 +38,14 @@ bench: venv
 	$(BIN)/python benchmarks/bench_load.py --out benchmarks/results/load.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --seed 1 --out benchmarks/results/correct.json
 	# the seat check, off: what each method delivers when a part may lift off what it rests on
-	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --seed 1 --set validate.seat=0 --work work/bench-seat \
+	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --seed 1 --set validate.seat=false --work work/bench-seat \
 	  --out benchmarks/results/seat-0.json
 	$(BIN)/python benchmarks/figure_seat.py work/bench-seat/Bucket/work/references/100431 \
 	  work/bench-seat/Bucket/scaling/100431-scal-000 work/bench-seat/Bucket/ours/100431-000 \
 	  --azimuth 135 --elevation 20 --size 300 --out docs/images/seat-bucket.png
 	# the form check, on (it is off by default)
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --seed 1 --categories Scissors,Laptop,Bucket --demo "" \
-	  --set form=1 --work work/bench-form --out benchmarks/results/form-1.json
+	  --set form=true --work work/bench-form --out benchmarks/results/form-1.json
 	$(BIN)/python benchmarks/figure_form.py work/bench-form/Bucket/ours --references work/bench-form/Bucket/work/references \
 	  --size 260 --out docs/images/form-bucket.png
 	$(BIN)/python benchmarks/figure_form.py work/bench-form/Laptop/ours --references work/bench-form/Laptop/work/references \
@@ -54,33 +54,33 @@ bench: venv
 	# turning children back to their rest angle, pulling the correction towards the draw
 	for h in 0 0.02 0.05; do \
 	  $(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --categories Scissors,Laptop,Bucket --demo "" \
-	    --methods ours --seed 0 --set hinge=$$h --set correct.probe=0 --set axis_span=0 --set unturn=0 \
-	    --set correct.anchor=0 --set correct.damping=0.001 --work work/bench-hinge \
+	    --methods ours --seed 0 --set hinge=$$h --set correct.probe=0 --set axis_span=0 --set unturn=false \
+	    --set correct.anchor=false --set correct.damping=0.001 --work work/bench-hinge \
 	    --out benchmarks/results/hinge-$$h.json; \
 	done
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --categories Scissors,Laptop,Bucket --demo "" \
-	  --methods ours --seed 0 --set correct.aim=1.0 --set correct.probe=0 --set axis_span=0 --set unturn=0 \
-	  --set correct.anchor=0 --set correct.damping=0.001 --work work/bench-hinge \
+	  --methods ours --seed 0 --set correct.aim=1.0 --set correct.probe=0 --set axis_span=0 --set unturn=false \
+	  --set correct.anchor=false --set correct.damping=0.001 --work work/bench-hinge \
 	  --out benchmarks/results/aim-1.0.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --set correct.probe=0 \
-	  --set axis_span=0 --set unturn=0 --set correct.anchor=0 --set correct.damping=0.001 --work work/bench-hinge \
+	  --set axis_span=0 --set unturn=false --set correct.anchor=false --set correct.damping=0.001 --work work/bench-hinge \
 	  --out benchmarks/results/probe-0.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --set axis_span=0 \
-	  --set unturn=0 --set correct.anchor=0 --set correct.damping=0.001 --work work/bench-hinge \
+	  --set unturn=false --set correct.anchor=false --set correct.damping=0.001 --work work/bench-hinge \
 	  --out benchmarks/results/axis-0.json
-	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --set unturn=0 \
-	  --set correct.anchor=0 --set correct.damping=0.001 --work work/bench-hinge --out benchmarks/results/unturn-0.json
+	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --set unturn=false \
+	  --set correct.anchor=false --set correct.damping=0.001 --work work/bench-hinge --out benchmarks/results/unturn-0.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --categories Scissors,Laptop,Bucket --demo "" \
-	  --methods ours --seed 0 --set correct.anchor=0 --set correct.damping=0.001 --work work/bench-hinge \
+	  --methods ours --seed 0 --set correct.anchor=false --set correct.damping=0.001 --work work/bench-hinge \
 	  --out benchmarks/results/anchor-0.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --categories Scissors,Laptop,Bucket --demo "" \
-	  --methods ours --seed 0 --set correct.margin=0.25 --set correct.anchor=0 --set correct.damping=0.001 \
+	  --methods ours --seed 0 --set correct.margin=0.25 --set correct.anchor=false --set correct.damping=0.001 \
 	  --work work/bench-hinge \
 	  --out benchmarks/results/margin-0.25.json
 	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --work work/bench-hinge \
 	  --out benchmarks/results/correct-seed0.json
 	# trims where contact reaches the tolerance instead of the correction's margin, at seed 0
-	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --set trim_margin=0 \
+	$(BIN)/python benchmarks/bench_correct.py --data $(SHARED) --methods ours --seed 0 --set trim_margin=false \
 	  --work work/bench-hinge --out benchmarks/results/trim-margin-0.json
 	# the physics term in fine-tuning (L_phy), at seed 0 with the paper's weight and ten times it: kept off
 	for w in 1 10; do \

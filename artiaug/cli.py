@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -26,8 +27,9 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from artiaug.errors import ArtiaugError
-from artiaug.io.dataset import read_meta
+from artiaug.errors import ArtiaugError, check_number, check_seed
+from artiaug.io.dataset import category_of, read_meta
+from artiaug.io.paths import keep_apart
 from artiaug.io.workfolder import (
     ANIMATION_DIR,
     CARD_FILE,
@@ -66,8 +68,8 @@ FormatOption = Annotated[str | None, typer.Option("--format", help="urdf, mjcf o
 FORMATS = ("urdf", "mjcf")
 AnimationsOption = Annotated[bool, typer.Option(help="Sweep animations (GIF) of each reference and its first "
                                                      "samples (how many: settings, 3).")]
-JobsOption = Annotated[int, typer.Option("--jobs", min=1, help="Worker processes for the per-sample work "
-                                                              "(1: this process).")]
+JobsOption = Annotated[int, typer.Option("--jobs", help="Worker processes for the per-sample work "
+                                                        "(1: this process).")]
 RayOption = Annotated[bool, typer.Option(
     "--ray", help="Run the per-sample work as Ray tasks: on a local Ray runtime (of --jobs CPUs where more than 1, "
                   "else of every core), or on the cluster at --ray-address. Needs pip install 'artiaug\\[ray]'.")]
@@ -87,10 +89,22 @@ def _mjcf(formats: str | None) -> bool | None:
     return "mjcf" in asked
 
 
+def _counts(minimum: int, **given: int | None) -> None:
+    """A one-line error for each count option (``per_category=3`` is ``--per-category``) given below
+    ``minimum``; typer's own range check prints a box of usage instead."""
+    for name, value in given.items():
+        if value is not None:
+            check_number(value, name, at_least=minimum)
+
+
 @app.callback()
 def main(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Show debug logging.")] = False) -> None:
-    logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO, format="%(message)s",
-                        handlers=[RichHandler(console=console, show_path=False, show_time=False)], force=True)
+    # on a terminal, rich's layout; in a log, one line per message, never wrapped at 80 columns
+    handler = (RichHandler(console=console, show_path=False, show_time=False) if console.is_terminal
+               else logging.StreamHandler(sys.stderr))
+    logging.basicConfig(level=logging.DEBUG if verbose else logging.INFO,
+                        format="%(message)s" if console.is_terminal else "%(levelname)s %(message)s",
+                        handlers=[handler], force=True)
     logging.getLogger("OpenGL").setLevel(logging.WARNING)
 
 
@@ -200,15 +214,18 @@ def decompose(
     settings: SettingsOption = None,
     threshold: Annotated[float | None, typer.Option(help="CoACD concavity threshold; lower is finer "
                                                          "(default: settings, 0.05).")] = None,
-    max_pieces: Annotated[int | None, typer.Option(min=1, help="Most convex pieces per link, CoACD's max_convex_hull "
-                                                              "(default: settings, 16).")] = None,
-    jobs: Annotated[int | None, typer.Option(min=1, help="Worker processes (default: one per CPU).")] = None,
+    max_pieces: Annotated[int | None, typer.Option(help="Most convex pieces per link, CoACD's max_convex_hull "
+                                                        "(default: settings, 16).")] = None,
+    jobs: Annotated[int | None, typer.Option(help="Worker processes (default: one per CPU).")] = None,
     seed: Annotated[int | None, typer.Option(help="Random seed, CoACD and surface samples (default: settings, "
                                                   "0).")] = None,
 ) -> None:
     """Split every link into convex pieces and carry each object's pieces onto the others of its group."""
     from dataclasses import replace
 
+    _counts(1, max_pieces=max_pieces, jobs=jobs)
+    if seed is not None:
+        check_seed(seed)
     work = _work(work, category)
     ingested = ingest_stage.read_ingest(work)
     config = load_settings(ingested.category, settings).decompose
@@ -256,8 +273,8 @@ def convert(
     = "pieces",
     threshold: Annotated[float | None, typer.Option(help="CoACD concavity threshold for --collision pieces "
                                                          "(default: settings, 0.05).")] = None,
-    max_pieces: Annotated[int | None, typer.Option(min=1, help="Most convex pieces per link, CoACD's max_convex_hull "
-                                                              "(default: settings, 16).")] = None,
+    max_pieces: Annotated[int | None, typer.Option(help="Most convex pieces per link, CoACD's max_convex_hull "
+                                                        "(default: settings, 16).")] = None,
     refine: Annotated[bool, typer.Option(help="Sweep first, and decompose the links whose pieces collide again "
                                               "finer (threshold 0.02, up to 64 pieces).")] = True,
     trim_limits: Annotated[bool, typer.Option(help="Trim the limits of joints whose parts still pass through each "
@@ -273,7 +290,8 @@ def convert(
     """
     from dataclasses import replace
 
-    decompose = load_settings(str(read_meta(object_dir).get("model_cat", "")), settings).decompose
+    _counts(1, max_pieces=max_pieces)
+    decompose = load_settings(category_of(read_meta(object_dir)), settings).decompose
     decompose = replace(decompose, threshold=decompose.threshold if threshold is None else threshold,
                         max_convex_hull=max_pieces or decompose.max_convex_hull)
     config, mjcf = SimReadyConfig(density=density, damping_time=damping_time), bool(_mjcf(formats))
@@ -311,6 +329,9 @@ def validate(
     """
     config = ValidateConfig(steps=steps, tolerance=tolerance, pybullet=pybullet, sapien=sapien, genesis=genesis,
                             contacts=contacts, others=others)
+    if report:
+        keep_apart(report, "--report", {**{f"ASSET_DIRS {d.name}": d for d in asset_dirs}, "--reference": reference},
+                   file=True)
     with _progress("validate", len(asset_dirs)) as step:
         reports = convert_stage.validate(asset_dirs, config, progress=step, reference=reference, detail=step.note)
     table = Table(title=f"{sum(r.passed for r in reports)}/{len(reports)} assets pass")
@@ -342,13 +363,15 @@ def pretrain(
     data: Annotated[Path | None, typer.Option(help="PartNet-Mobility dataset/ folder for real pieces.")] = None,
     categories: Annotated[str, typer.Option(help="Comma-separated categories of --data to take pieces from.")]
     = "StorageFurniture,Refrigerator,Faucet,Microwave,TrashCan,Oven",
-    pairs: Annotated[int, typer.Option(min=1, help="Procedural corpus pairs.")] = 400,
-    per_category: Annotated[int, typer.Option(min=1, help="Most piece pairs per dataset category.")] = 100,
-    epochs: Annotated[int, typer.Option(min=1)] = 20,
+    pairs: Annotated[int, typer.Option(help="Procedural corpus pairs.")] = 400,
+    per_category: Annotated[int, typer.Option(help="Most piece pairs per dataset category.")] = 100,
+    epochs: Annotated[int, typer.Option(help="Epochs.")] = 20,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
     device: DeviceOption = "auto",
 ) -> None:
     """Train the basis network from scratch on the transfer corpus."""
+    _counts(1, pairs=pairs, per_category=per_category, epochs=epochs)
+    check_seed(seed)
     # deferred: it loads torch (seconds), which --help and the light commands do without
     from artiaug.deform.train import TrainConfig
     from artiaug.stages.train import pretrain as run
@@ -369,7 +392,7 @@ def train(
     category: CategoryOption = None,
     settings: SettingsOption = None,
     weights: Annotated[Path | None, typer.Option(help="Starting weights (default: the shipped ones).")] = None,
-    epochs: Annotated[int | None, typer.Option(min=1, help="Epochs (default: settings, 8).")] = None,
+    epochs: Annotated[int | None, typer.Option(help="Epochs (default: settings, 8).")] = None,
     seed: Annotated[int | None, typer.Option(help="Random seed (default: settings, 0).")] = None,
     device: DeviceOption = "auto",
 ) -> None:
@@ -379,6 +402,9 @@ def train(
     # deferred: it loads torch (seconds), which --help and the light commands do without
     from artiaug.stages.train import FINE_TUNE, fine_tune
 
+    _counts(1, epochs=epochs)
+    if seed is not None:
+        check_seed(seed)
     work = _work(work, category)
     resolved = load_settings(ingest_stage.read_ingest(work).category, settings)
     config = replace(FINE_TUNE, epochs=epochs or resolved.train.epochs, lr=resolved.train.lr,
@@ -413,11 +439,13 @@ def _training_table(label: str, record: dict) -> None:
 def demo_data(
     out: Annotated[Path, typer.Argument(help="Folder to write the objects into.")],
     category: Annotated[str, typer.Option(help="Scissors, StorageFurniture or Eyeglasses.")] = "Scissors",
-    count: Annotated[int, typer.Option(min=1, help="Number of objects.")] = 6,
+    count: Annotated[int, typer.Option(help="Number of objects.")] = 6,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
     force: Annotated[bool, typer.Option(help="Replace existing object folders.")] = False,
 ) -> None:
     """Write procedural objects in PartNet-Mobility layout (no dataset needed)."""
+    _counts(1, count=count)
+    check_seed(seed)
     with _progress("demo-data", count) as step:
         written = ingest_stage.demo_data(out, category, count, seed, force=force, progress=step)
     console.print(f"wrote {len(written)} {category} objects under {out}")
@@ -466,6 +494,7 @@ def sync(
     # deferred: it loads torch (seconds), which --help and the light commands do without
     from artiaug.stages.sync import sync as run
 
+    check_seed(seed)
     work = _work(work, category)
     members = _members(work)
     resolved = load_settings(ingest_stage.read_ingest(work).category, settings)
@@ -506,7 +535,7 @@ def sample(
     work: WorkOption = None,
     category: CategoryOption = None,
     out: Annotated[Path | None, typer.Option(help="Output folder (default: out/<Category>).")] = None,
-    per_shape: Annotated[int | None, typer.Option(min=1, help="Samples per reference (default: settings).")] = None,
+    per_shape: Annotated[int | None, typer.Option(help="Samples per reference (default: settings).")] = None,
     seed: Annotated[int | None, typer.Option(help="Random seed (default: settings).")] = None,
     mode: Annotated[Mode, typer.Option(help="synchronized, independent (per-piece codes) or scaling (baseline).")]
     = "synchronized",
@@ -591,8 +620,8 @@ def augment(
     category: Annotated[str, typer.Option(help="Category (meta.json model_cat).")] = "Scissors",
     out: Annotated[Path | None, typer.Option(help="Output folder (default: out/<Category>).")] = None,
     work: WorkOption = None,
-    shots: Annotated[int | None, typer.Option(min=2, help="Training objects (default: settings, 5).")] = None,
-    per_shape: Annotated[int | None, typer.Option(min=1, help="Samples per training object (default: 40).")] = None,
+    shots: Annotated[int | None, typer.Option(help="Training objects (default: settings, 5).")] = None,
+    per_shape: Annotated[int | None, typer.Option(help="Samples per training object (default: 40).")] = None,
     seed: Annotated[int | None, typer.Option(help="Random seed (default: 0).")] = None,
     settings: SettingsOption = None,
     device: DeviceOption = "auto",
@@ -611,6 +640,7 @@ def augment(
     from artiaug.stages.augment import augment as run
     from artiaug.stages.sample import read_report
 
+    _counts(1, jobs=jobs)
     resolved = _with_correction(load_settings(category, settings, shots=shots, per_shape=per_shape, seed=seed,
                                               mjcf=_mjcf(formats), animations=None if animations else 0), correct)
     out = out or Path("out") / category
@@ -665,9 +695,9 @@ def dataset(
     out: Annotated[Path, typer.Option(help="Output folder: one folder per category, index.jsonl, report.json.")]
     = Path("out/dataset"),
     work: Annotated[Path | None, typer.Option("--work", help="Work folders' parent (default: work).")] = None,
-    shots: Annotated[int | None, typer.Option(min=2, help="Training objects per category (default: settings, 5).")]
+    shots: Annotated[int | None, typer.Option(help="Training objects per category (default: settings, 5).")]
     = None,
-    per_shape: Annotated[int | None, typer.Option(min=1, help="Samples per training object (default: settings, 40).")]
+    per_shape: Annotated[int | None, typer.Option(help="Samples per training object (default: settings, 40).")]
     = None,
     seed: Annotated[int | None, typer.Option(help="Random seed (default: 0).")] = None,
     settings: Annotated[Path | None, typer.Option(
@@ -686,6 +716,7 @@ def dataset(
     # deferred: it loads torch (seconds), which --help and the light commands do without
     from artiaug.stages.dataset import dataset as run
 
+    _counts(1, jobs=jobs)
     names = [c.strip() for c in categories.split(",") if c.strip()]
     if settings is not None and not settings.is_dir():
         raise ArtiaugError("not a folder", path=settings, element="--settings",
@@ -735,8 +766,8 @@ def evaluate(
     category: Annotated[str, typer.Option(help="Category (meta.json model_cat).")],
     out: Annotated[Path | None, typer.Option(help="Output folder (default: out/evaluate/<Category>).")] = None,
     work: WorkOption = None,
-    shots: Annotated[int | None, typer.Option(min=2, help="Training objects; the rest are the test set.")] = None,
-    per_shape: Annotated[int | None, typer.Option(min=1, help="Samples per training object.")] = None,
+    shots: Annotated[int | None, typer.Option(help="Training objects; the rest are the test set.")] = None,
+    per_shape: Annotated[int | None, typer.Option(help="Samples per training object.")] = None,
     seeds: Annotated[str, typer.Option(help="Comma-separated seeds to average over.")] = "0,1,2",
     methods: Annotated[str, typer.Option(help="Comma-separated: shots, scaling, independent, uncorrected "
                                                "(ours without the physics step), ours.")]
@@ -755,6 +786,8 @@ def evaluate(
         seed_list = [int(s) for s in seeds.split(",") if s.strip()]
     except ValueError:
         raise ArtiaugError(f"seeds '{seeds}' are not integers", element="--seeds", fix="write e.g. 0,1,2") from None
+    for s in seed_list:
+        check_seed(s, "seeds")
     out = out or Path("out") / "evaluate" / category
     with _stages() as start:
         result = run(data, category, out, resolved, work=work, seeds=seed_list,
@@ -773,9 +806,9 @@ def tune(
                                                  "(sync.spread=1,3,5); repeat for more settings.")],
     out: Annotated[Path | None, typer.Option(help="Output folder (default: out/tune/<Category>).")] = None,
     work: WorkOption = None,
-    shots: Annotated[int | None, typer.Option(min=3, help="Training objects (the evaluation's split).")] = None,
-    draws: Annotated[int, typer.Option(min=1, help="Codes drawn per shot in each fold.")] = 40,
-    seed: Annotated[int | None, typer.Option(min=0, help="Random seed (default: settings).")] = None,
+    shots: Annotated[int | None, typer.Option(help="Training objects (the evaluation's split).")] = None,
+    draws: Annotated[int, typer.Option(help="Codes drawn per shot in each fold.")] = 40,
+    seed: Annotated[int | None, typer.Option(help="Random seed (default: settings).")] = None,
     settings: SettingsOption = None,
     device: DeviceOption = "auto",
 ) -> None:
@@ -784,6 +817,8 @@ def tune(
     from artiaug.stages.tune import parse_grid
     from artiaug.stages.tune import tune as run
 
+    _counts(3, shots=shots)
+    _counts(1, draws=draws)
     resolved = load_settings(category, settings, shots=shots, seed=seed)
     out = out or Path("out") / "tune" / category
     with _stages() as start:

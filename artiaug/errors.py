@@ -68,3 +68,15 @@ def check_number(value: float, name: str, *, above: float | None = None, at_leas
     if not ok:
         raise SettingsError(f"{name} = {value!r} cannot be used", element=f"{name} (--{name.replace('_', '-')})",
                             fix=f"use a finite number {wanted}" if wanted else "use a finite number")
+
+
+MAX_SEED = 2**32 - 1
+"""The largest seed every random generator the stages seed (NumPy, torch, CoACD) takes."""
+
+
+def check_seed(value: int, name: str = "seed") -> None:
+    """Raise :class:`SettingsError` naming ``name`` (its option ``--name``) unless ``value`` is an integer
+    from 0 to :data:`MAX_SEED`."""
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_SEED:
+        raise SettingsError(f"{name} = {value!r} cannot be used", element=f"{name} (--{name.replace('_', '-')})",
+                            fix=f"use an integer from 0 to {MAX_SEED}")

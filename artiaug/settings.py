@@ -31,7 +31,7 @@ from typing import Any, Literal
 
 from artiaug.correct import CorrectConfig
 from artiaug.decompose.convex import DecomposeConfig
-from artiaug.errors import ArtiaugError, check_number
+from artiaug.errors import ArtiaugError, check_number, check_seed
 from artiaug.synchronize import SyncConfig
 from artiaug.validate import ValidateConfig
 
@@ -53,6 +53,12 @@ class TrainSettings:
     lr: float = 1e-3
     freeze_encoder: bool = True
     physics: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_number(self.epochs, "epochs", at_least=1)
+        check_number(self.max_pairs, "max_pairs", at_least=1)
+        check_number(self.lr, "lr", above=0.0)
+        check_number(self.physics, "physics", at_least=0.0)
 
 
 @dataclass(frozen=True)
@@ -169,7 +175,8 @@ def pipelines_dir() -> Path | None:
 def _typed(default: Any, value: Any, key: str, path: Path, table: str) -> Any:
     """``value`` as the type of ``default`` (an int where a float is expected, a list for a tuple)."""
     def bad() -> ArtiaugError:
-        return ArtiaugError(f"'{key}' = {value!r} is not a {type(default).__name__}", path=path,
+        kind = "finite float" if isinstance(default, float) else type(default).__name__
+        return ArtiaugError(f"'{key}' = {value!r} is not a {kind}", path=path,
                             element=f"[{table}]", fix=f"write it like the default, {default!r}")
 
     if isinstance(default, bool):
@@ -228,8 +235,9 @@ def with_setting(settings: Settings, key: str, text: str, element: str = "--grid
             raise ArtiaugError(f"'{name}' cannot be set here", element=element, fix="use another setting")
         return replace(settings, **_values(settings, {name: value}, where, "augment"))
     section = getattr(settings, table)
+    typed = _values(section, {name: value}, where, table)
     try:
-        return replace(settings, **{table: replace(section, **_values(section, {name: value}, where, table))})
+        return replace(settings, **{table: replace(section, **typed)})
     except ArtiaugError as exc:  # a config's own check of its values
         raise ArtiaugError(str(exc), element=element, fix="see the settings in the README") from exc
 
@@ -280,5 +288,5 @@ def load_settings(category: str, path: Path | None = None, **overrides: Any) -> 
     if settings.shots < 2 or settings.per_shape < 1:
         raise ArtiaugError(f"shots {settings.shots}, per_shape {settings.per_shape}", element="--shots/--per-shape",
                            fix="use at least 2 shots and 1 sample per shape")
-    check_number(settings.seed, "seed", at_least=0)
+    check_seed(settings.seed)
     return settings

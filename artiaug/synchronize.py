@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from artiaug.deform import FIT_RIDGE, FIT_ROUNDS
-from artiaug.errors import ArtiaugError
+from artiaug.errors import ArtiaugError, check_number
 
 
 @dataclass(frozen=True)
@@ -60,6 +60,15 @@ class SyncConfig:
     ridge: float = 1e-9
     fit_ridge: float = FIT_RIDGE
     fit_rounds: int = FIT_ROUNDS
+
+    def __post_init__(self) -> None:
+        if self.code_dim is not None:
+            check_number(self.code_dim, "code_dim", at_least=1)
+        for name in ("iterations", "components", "fit_rounds"):
+            check_number(getattr(self, name), name, at_least=1)
+        for name in ("tolerance", "covariance_reg", "ridge", "fit_ridge"):
+            check_number(getattr(self, name), name, at_least=0.0)
+        check_number(self.spread, "spread", above=0.0)
 
 
 @dataclass

@@ -26,6 +26,7 @@ from __future__ import annotations
 import json
 import os
 import time
+import tomllib
 from dataclasses import replace
 from pathlib import Path
 
@@ -33,7 +34,7 @@ import numpy as np
 from harness import machine, parser, peak_rss_mb
 
 from artiaug.io.workfolder import REFERENCE_DIR
-from artiaug.settings import Settings, load_settings
+from artiaug.settings import load_settings, with_setting
 from artiaug.stages.ingest import demo_data, ingest, split
 from artiaug.stages.sample import rejection_reasons, sample
 from artiaug.stages.sync import sync
@@ -88,17 +89,6 @@ def _method(records: list) -> dict:
     }
 
 
-def _override(settings: Settings, overrides: dict[str, float]) -> Settings:
-    """``settings`` with each ``name`` (an [augment] field) or ``section.name`` set to its number."""
-    for key, value in overrides.items():
-        section, _, name = key.rpartition(".")
-        if section:
-            settings = replace(settings, **{section: replace(getattr(settings, section), **{name: value})})
-        else:
-            settings = replace(settings, **{name: value})
-    return settings
-
-
 def main() -> None:
     cli = parser(__doc__)
     cli.add_argument("--categories", default="Scissors,Laptop,Bucket,Faucet,Refrigerator")
@@ -111,11 +101,12 @@ def main() -> None:
     cli.add_argument("--methods", default=",".join(MODES), help="of " + ", ".join(MODES))
     cli.add_argument("--update", action="store_true",
                      help="keep the other categories of an existing --out file (same per-shape and seed)")
-    cli.add_argument("--set", action="append", default=[], metavar="NAME=NUMBER",
-                     help="override a numeric setting, of [augment] (hinge=0) or of a section "
-                          "(correct.margin=0.25), for a measurement of it")
+    cli.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                     help="override a setting, of [augment] (hinge=0) or of a table (correct.margin=0.25, "
+                          "validate.seat=false), written as in a settings file, for a measurement of it")
     args = cli.parse_args()
-    overrides = {name: float(value) for name, value in (item.split("=", 1) for item in args.set)}
+    pairs = [item.split("=", 1) for item in args.set]
+    overrides = {name: tomllib.loads(f"v = {value}")["v"] for name, value in pairs}
     result: dict = {"benchmark": __doc__.splitlines()[0], "machine": machine(cpus=os.cpu_count()),
                     "per_shape": args.per_shape, "seed": args.seed, "overrides": overrides, "categories": {}}
     if args.update and args.out.is_file():
@@ -125,7 +116,9 @@ def main() -> None:
             result["categories"] = previous["categories"]
     demo = [c for c in args.demo.split(",") if c]
     for category in [*(c for c in args.categories.split(",") if c), *demo]:
-        settings = _override(replace(load_settings(category), per_shape=args.per_shape, seed=args.seed), overrides)
+        settings = replace(load_settings(category), per_shape=args.per_shape, seed=args.seed)
+        for name, value in pairs:
+            settings = with_setting(settings, name, value, element="--set")
         work = args.work / category
         start = time.perf_counter()
         data = args.data

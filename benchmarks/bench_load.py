@@ -10,7 +10,9 @@ coiling onto itself: no two boxes touch, and what is measured is the
 validator's cost, not that of measuring ever more contacts. Each converted
 chain is validated once more with every joint damping set to 0, which tells
 whether a failing drive is the damping's doing. The mesh is an icosphere
-with faces split until it has at least 2M, on an arm beside a box.
+with faces split until it has at least 2M, on an arm beside a box, converted
+with one hull per visual and with convex pieces (CoACD, on the link decimated
+to 100k faces first).
 """
 
 from __future__ import annotations
@@ -91,9 +93,10 @@ def _timed(command: list[str], log: Path) -> dict:
             **({"tail": log.read_text()[-600:]} if rc not in (0, 1) else {})}
 
 
-def run_case(name: str, folder: Path, undamped: bool = False) -> dict:
+def run_case(name: str, folder: Path, undamped: bool = False, pieces: bool = False) -> dict:
     """``convert --collision hull`` then ``validate`` of ``folder``, each in a fresh process; with
-    ``undamped``, also ``validate`` of the converted folder with every joint damping set to 0."""
+    ``undamped``, also ``validate`` of the converted folder with every joint damping set to 0; with
+    ``pieces``, also ``convert`` with its default convex pieces (CoACD), and ``validate`` of that."""
     artiaug = str(Path(sys.executable).with_name("artiaug"))
     out = folder.parent / f"{name}-converted"
     converted = _timed([artiaug, "convert", str(folder), str(out), "--collision", "hull"],
@@ -101,6 +104,11 @@ def run_case(name: str, folder: Path, undamped: bool = False) -> dict:
     validated = _timed([artiaug, "validate", str(out), "--report", str(folder.parent / f"{name}.json")],
                        folder.parent / f"{name}-validate.log")
     result = {"case": name, "convert": converted, "validate": validated}
+    if pieces:
+        cut = folder.parent / f"{name}-pieces"
+        result["convert_pieces"] = _timed([artiaug, "convert", str(folder), str(cut)],
+                                          folder.parent / f"{name}-convert-pieces.log")
+        result["validate_pieces"] = _timed([artiaug, "validate", str(cut)], folder.parent / f"{name}-pieces.log")
     if undamped:
         bare = folder.parent / f"{name}-undamped"
         shutil.copytree(out, bare)
@@ -123,7 +131,7 @@ def main() -> None:
                                                                                   joints), undamped=True)})
         if args.faces:
             folder, faces = dense(Path(tmp) / "dense", args.faces)
-            results.append({"faces": faces, **run_case("dense", folder)})
+            results.append({"faces": faces, **run_case("dense", folder, pieces=True)})
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"benchmark": __doc__.splitlines()[0], "machine": machine(), "cases": results},
                                    indent=2) + "\n")

@@ -49,7 +49,7 @@ def main() -> None:
             break
     if not rows:
         raise SystemExit(f"{args.samples}: no reference has both a sample rejected by the form check and an "
-                         "accepted one (run bench_correct.py with --set form=1)")
+                         "accepted one (run bench_correct.py with --set form=true)")
     write_png(np.concatenate(rows, axis=0), args.out)
 
 

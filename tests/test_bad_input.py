@@ -1,5 +1,6 @@
 """A corpus of broken inputs: each must give an ArtiaugError naming file, element and fix, and write nothing."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -130,6 +131,21 @@ BAD_NUMBERS = [
     (["convert", "{obj}", "{out}", "--threshold", "nan"], "--threshold"),
     (["convert", "{obj}", "{out}", "--threshold", "5"], "--threshold"),
     (["augment", "{data}", "--category", "Test", "--seed", "-1", "--out", "{out}", "--work", "{work}"], "--seed"),
+    (["augment", "{data}", "--category", "Test", "--seed", "4294967296", "--out", "{out}", "--work", "{work}"],
+     "--seed"),
+    (["augment", "{data}", "--category", "Test", "--per-shape", "0", "--out", "{out}", "--work", "{work}"],
+     "--per-shape"),
+    (["augment", "{data}", "--category", "Test", "--shots", "1", "--out", "{out}", "--work", "{work}"], "--shots"),
+    (["augment", "{data}", "--category", "Test", "--jobs", "0", "--out", "{out}", "--work", "{work}"], "--jobs"),
+    (["convert", "{obj}", "{out}", "--max-pieces", "0"], "--max-pieces"),
+    (["demo-data", "{out}", "--seed", "-1"], "--seed"),
+    (["demo-data", "{out}", "--count", "0"], "--count"),
+    (["pretrain", "--out", "{out}", "--seed", "-1"], "--seed"),
+    (["pretrain", "--out", "{out}", "--epochs", "0"], "--epochs"),
+    (["train", "--work", "{work}", "--seed", "-1"], "--seed"),
+    (["sync", "--work", "{work}", "--seed", "-1"], "--seed"),
+    (["evaluate", "{data}", "--category", "Test", "--seeds", "0,-1", "--out", "{out}"], "--seeds"),
+    (["tune", "{data}", "--category", "Test", "--grid", "sync.spread=1", "--draws", "0", "--out", "{out}"], "--draws"),
 ]
 
 
@@ -145,17 +161,25 @@ def test_a_numeric_option_out_of_range_is_one_line_naming_it(args: list[str], op
     result = CliRunner().invoke(app, filled)
     assert result.exit_code == 2, result.output
     assert option in result.output and "Traceback" not in result.output
+    assert len([line for line in result.output.splitlines() if line.strip()]) == 1, result.output
     assert not (tmp_path / "out").exists()
 
 
-def test_a_setting_that_is_not_finite_is_refused_where_it_is_written(tmp_path: Path):
-    from artiaug.settings import load_settings
+@pytest.mark.parametrize("text", ["[validate]\ntolerance = nan\n", "[sync]\nspread = -1.0\n",
+                                  "[sync]\ncomponents = 0\n", "[train]\nepochs = 0\n", "[train]\nlr = inf\n"])
+def test_a_setting_out_of_range_is_refused_where_it_is_written(text: str, tmp_path: Path):
+    from artiaug.settings import load_settings, with_setting
 
     path = tmp_path / "bad.toml"
-    path.write_text("[validate]\ntolerance = nan\n")
-    with pytest.raises(ArtiaugError, match="tolerance") as caught:
+    path.write_text(text)
+    table, line = text.strip().split("\n")
+    key, value = (part.strip() for part in line.split("="))
+    with pytest.raises(ArtiaugError, match=key) as caught:
         load_settings("Test", path)
-    assert str(path) in str(caught.value)
+    assert str(path) in str(caught.value) and f"[{table[1:-1]}]" in str(caught.value)
+    with pytest.raises(ArtiaugError, match=key) as caught:  # the same value given to tune's --grid
+        with_setting(load_settings("Test"), f"{table[1:-1]}.{key}", value)
+    assert str(caught.value).count("--grid") == 1
 
 
 def test_a_limit_without_lower_or_upper_is_an_error_not_a_locked_joint(tmp_path: Path):
@@ -177,6 +201,12 @@ def test_a_joint_with_an_empty_range_is_read_as_fixed_where_it_is_locked(tmp_pat
     assert joint.type == "fixed" and "cannot move" in caplog.text
     frames = moving.link_transforms({"hinge": -0.7})
     np.testing.assert_allclose(locked.link_transforms()["lid"], frames["lid"], atol=1e-12)
+    slide = load_object(write_hinge(tmp_path / "c", HINGE_URDF.replace('type="revolute"', 'type="prismatic"').replace(
+        'lower="-1.5" upper="0"', 'lower="0.02" upper="0.02"')))
+    joint = next(j for j in slide.joints if j.name == "hinge")
+    assert joint.type == "fixed"
+    moved = slide.link_transforms()["lid"][:3, 3] - moving.link_transforms()["lid"][:3, 3]
+    np.testing.assert_allclose(moved, moving.link_transforms()["body"][:3, :3] @ [0.0, 0.0, 0.02], atol=1e-12)
 
 
 def test_a_robot_with_no_geometry_fails_validation_and_one_of_primitives_is_measured(tmp_path: Path):
@@ -186,6 +216,9 @@ def test_a_robot_with_no_geometry_fails_validation_and_one_of_primitives_is_meas
     (tmp_path / "empty" / "mobility.urdf").write_text('<robot name="e"><link name="base"/></robot>')
     report = validate_asset(tmp_path / "empty")
     assert not report.passed and "no geometry" in " ".join(c.detail for c in report.checks)
+    with pytest.raises(DatasetError, match="no link has any geometry"):  # nor does convert write one
+        convert(tmp_path / "empty", tmp_path / "converted", collision="hull")
+    assert not (tmp_path / "converted").exists()
     (tmp_path / "boxes").mkdir()
     (tmp_path / "boxes" / "mobility.urdf").write_text("""<?xml version="1.0"?>
 <robot name="boxes">
@@ -198,19 +231,29 @@ def test_a_robot_with_no_geometry_fails_validation_and_one_of_primitives_is_meas
     assert report.diagonal > 0.2 and report.passed, report
 
 
-BAD_META = {"null": ('{"model_cat": null}', None), "list": ('{"model_cat": ["Box"]}', "model_cat"),
-            "deep": ('{"a": ' * 100000 + "1" + "}" * 100000, "nested"), "number": ('{"model_cat": 3}', "model_cat")}
+BAD_META = {"null": ('{"model_cat": null}', "names no category"), "list": ('{"model_cat": ["Box"]}', "model_cat"),
+            "deep": ('{"a": ' * 100000 + "1" + "}" * 100000, "nested"), "number": ('{"model_cat": 3}', "model_cat"),
+            "empty": ('{"model_cat": ""}', "names no category"), "missing": (None, "names no category")}
 
 
 @pytest.mark.parametrize(("meta", "needle"), list(BAD_META.values()), ids=list(BAD_META))
-def test_a_meta_json_that_names_no_category_is_skipped_with_its_reason(meta: str, needle: str | None, tmp_path: Path):
+def test_a_meta_json_that_names_no_category_is_skipped_with_its_reason(meta: str | None, needle: str, tmp_path: Path,
+                                                                      caplog):
+    """Ingest skips it, saying why; convert, which needs no category, says it names none and writes none
+    (not "None")."""
     good = write_hinge(tmp_path / "ds" / "good")
     bad = write_hinge(tmp_path / "ds" / "bad")
-    (bad / "meta.json").write_text(meta)
+    if meta is None:
+        (bad / "meta.json").unlink()
+    else:
+        (bad / "meta.json").write_text(meta)
     summary = ingest(tmp_path / "ds", "Box", tmp_path / "work")
     assert [o.object_id for o in summary.objects] == [good.name]
-    if needle:
-        assert any(needle in s.reason for s in summary.skipped), summary.skipped
+    assert any(needle in s.reason for s in summary.skipped if s.folder.name == "bad"), summary.skipped
+    if needle == "names no category":
+        out = convert(bad, tmp_path / "out", collision="hull")
+        assert "names no category" in caplog.text
+        assert json.loads((out / "meta.json").read_text())["model_cat"] == ""
 
 
 GEOMETRY = {
@@ -218,6 +261,7 @@ GEOMETRY = {
     "scale_1e150": (None, '<mesh filename="textured_objs/box.obj" scale="1e150 1e150 1e150"/>', MeshError,
                     "from the object's origin"),
     "negative_box": (None, '<box size="0.1 -0.1 0.1"/>', UrdfError, "negative size"),
+    "sliver_5_km_out": ("v 5000 0 0", None, MeshError, "times the median size of its visuals"),
 }
 
 
@@ -234,6 +278,36 @@ def test_geometry_no_simulator_can_use_is_an_input_error_naming_the_file(case: s
     with pytest.raises(error, match=needle) as caught:
         load_object(folder)
     assert "link 'body' <visual>" in str(caught.value) and caught.value.fix
+
+
+LID_MESH = '<mesh filename="textured_objs/box.obj" scale="0.1 0.02 0.1"/>'
+
+
+def test_a_part_whose_every_visual_collapses_or_flies_off_is_an_input_error(tmp_path: Path):
+    """A lid whose only visual is scaled by 1e-300 would vanish from the asset and still validate; a joint
+    placed 1e200 m out carries its part there: both are errors naming the file and the visual."""
+    from artiaug.io.dataset import load_object
+
+    tiny = write_hinge(tmp_path / "tiny", HINGE_URDF.replace(LID_MESH, LID_MESH.replace("0.1 0.02 0.1", "1e-300 1e-300 "
+                                                                                         "1e-300")))
+    with pytest.raises(MeshError, match="every visual of link 'lid' has no area") as caught:
+        load_object(tiny)
+    assert "link 'lid' <visual> 0" in str(caught.value) and caught.value.fix
+    far = write_hinge(tmp_path / "far", HINGE_URDF.replace('<origin xyz="0.1 0.1 0"/>', '<origin xyz="1e200 0.1 0"/>'))
+    with pytest.raises(MeshError, match="from the object's origin") as caught:
+        load_object(far)
+    assert "link 'lid' <visual> 0" in str(caught.value) and "<origin>" in caught.value.fix
+
+
+def test_a_box_or_cylinder_with_a_zero_size_is_read_with_a_warning(tmp_path: Path, caplog):
+    from artiaug.io.dataset import load_object
+
+    for shape in ('<box size="0 0.1 0.1"/>', '<cylinder radius="0.05" length="0"/>'):
+        caplog.clear()
+        folder = write_hinge(tmp_path / shape[1:4], HINGE_URDF.replace(
+            "</link>", f'<visual><geometry>{shape}</geometry></visual></link>', 1))
+        assert len(load_object(folder).links["body"].visuals) == 2
+        assert "with a zero size" in caplog.text and "is flat" in caplog.text
 
 
 def test_a_visual_with_no_area_is_left_out_with_a_warning(tmp_path: Path, caplog):

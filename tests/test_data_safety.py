@@ -82,6 +82,41 @@ def test_augment_and_evaluate_refuse_out_or_work_over_the_data(dataset: Path, tm
     assert not (tmp_path / "o").exists() and not (tmp_path / "w").exists()
 
 
+def test_no_output_option_can_overwrite_what_a_command_reads(dataset: Path, tmp_path: Path):
+    """tune, dataset and sample refuse an --out over their inputs; validate refuses a --report inside an
+    asset it reads (a report over its mobility.urdf), pretrain an --out inside --data; convert --force
+    replaces an asset folder, never a plain file."""
+    from artiaug.settings import load_settings
+    from artiaug.stages.sample import SampleRun
+
+    before = _files(dataset)
+    plain = tmp_path / "notes.txt"
+    plain.write_text("mine")
+    commands = [["tune", str(dataset), "--category", "Test", "--grid", "sync.spread=1,3", "--out", str(dataset)],
+                ["dataset", str(dataset), "--categories", "Test", "--out", str(tmp_path)],
+                ["validate", str(dataset / "hinge"), "--report", str(dataset / "hinge" / "mobility.urdf")],
+                ["pretrain", "--out", str(dataset / "hinge" / "mobility.urdf"), "--data", str(dataset)],
+                ["convert", str(dataset / "hinge"), str(plain), "--force", "--collision", "hull"]]
+    for args in commands:
+        result = runner.invoke(app, args)
+        assert result.exit_code == 2 and "Traceback" not in result.output, (args, result.output)
+        assert "--out" in result.output or "--report" in result.output or "not an asset folder" in result.output
+    with pytest.raises(ExportError, match="--out"):
+        SampleRun.open(tmp_path / "work", {"hinge": dataset / "hinge"}, tmp_path / "work", load_settings("Test"))
+    assert _files(dataset) == before and plain.read_text() == "mine"
+
+
+def test_an_output_whose_parent_cannot_be_written_is_one_line(dataset: Path, tmp_path: Path,
+                                                              monkeypatch: pytest.MonkeyPatch):
+    def refused(*args, **kwargs):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(export.tempfile, "mkdtemp", refused)  # as in a folder of another user's
+    result = runner.invoke(app, ["convert", str(dataset / "hinge"), str(tmp_path / "out"), "--collision", "hull"])
+    assert result.exit_code == 2 and "Permission denied" in result.output, result.output
+    assert "writable" in result.output and not (tmp_path / "out").exists()
+
+
 def test_a_second_run_writing_the_same_output_loses_neither(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
     write_hinge(tmp_path / "src")
     sim = make_sim_ready(load_object(tmp_path / "src"), SimReadyConfig())
@@ -188,14 +223,30 @@ def test_reports_and_artefacts_get_the_users_umask_and_a_truncated_cache_is_a_mi
     assert not list(tmp_path.rglob("*.tmp"))
 
 
-def test_an_error_is_one_line_in_a_log(dataset: Path, tmp_path: Path):
-    """stderr that is not a terminal (a log file, CI) still gets the error on one line, however long."""
-    done = subprocess.run([str(Path(sys.executable).with_name("artiaug")), "convert", str(dataset / "hinge"),
-                           str(dataset / "hinge" / "x"), "--collision", "hull"], capture_output=True, text=True,
+def _logged(*args: str) -> subprocess.CompletedProcess:
+    """``artiaug ARGS`` with stderr a pipe (a log file, CI), at rich's default width."""
+    return subprocess.run([str(Path(sys.executable).with_name("artiaug")), *args], capture_output=True, text=True,
                           env={k: v for k, v in os.environ.items() if k != "COLUMNS"})
-    assert done.returncode == 2
-    lines = [line for line in done.stderr.splitlines() if line.strip()]
-    assert len(lines) == 1 and len(lines[0]) > 80 and lines[0].startswith("error:"), done.stderr
+
+
+def test_an_error_or_a_warning_is_one_line_in_a_log(dataset: Path, tmp_path: Path):
+    """stderr that is not a terminal still gets each error and each warning on one line, however long:
+    an error of ours, a count option out of range (typer's own check would print a box of usage) and a
+    warning logged while converting."""
+    for args in (["convert", str(dataset / "hinge"), str(dataset / "hinge" / "x"), "--collision", "hull"],
+                 ["convert", str(dataset / "hinge"), str(tmp_path / "y"), "--max-pieces", "0"],
+                 ["augment", "--category", "Scissors", "--per-shape", "0", "--out", str(tmp_path / "z")]):
+        done = _logged(*args)
+        assert done.returncode == 2
+        lines = [line for line in done.stderr.splitlines() if line.strip()]
+        assert len(lines) == 1 and lines[0].startswith("error:"), done.stderr
+        assert "--max-pieces" in lines[0] or "--per-shape" in lines[0] or len(lines[0]) > 80
+    mimic = write_hinge(tmp_path / "mimic", HINGE_URDF.replace('<child link="lid"/>',
+                                                               '<child link="lid"/><mimic joint="fix"/>'))
+    done = _logged("convert", str(mimic), str(tmp_path / "out"), "--collision", "hull")
+    assert done.returncode == 0, done.stderr
+    warned = [line for line in done.stderr.splitlines() if "mimic" in line]
+    assert len(warned) == 1 and len(warned[0]) > 80 and warned[0].startswith("WARNING"), done.stderr
 
 
 def test_a_texture_named_with_a_space_is_kept_under_a_name_without_one(tmp_path: Path):
@@ -212,9 +263,9 @@ def test_a_texture_named_with_a_space_is_kept_under_a_name_without_one(tmp_path:
 TINY = "[augment]\nshots = 3\nper_shape = 2\nsheet = 0\n\n[train]\nepochs = 1\nmax_pairs = 16\n"
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_interrupted_augment_resumes_to_what_an_uninterrupted_run_delivers(tmp_path: Path, sig: int):
+def test_interrupted_augment_resumes_to_what_an_uninterrupted_run_delivers(tmp_path: Path):
+    """Stopped by Ctrl-C once a first sample is delivered, then by SIGTERM once another is, each time
+    promptly and leaving no staging folder, augment resumes to the very samples of a run left alone."""
     (tmp_path / "tiny.toml").write_text(TINY)
 
     def command(root: Path) -> list[str]:
@@ -222,13 +273,17 @@ def test_interrupted_augment_resumes_to_what_an_uninterrupted_run_delivers(tmp_p
                 str(root / "out"), "--work", str(root / "work"), "--settings", str(tmp_path / "tiny.toml"),
                 "--device", "cpu"]
 
+    def samples(root: Path) -> int:
+        return len(list((root / "out").glob("*-00[0-9]")))
+
     env = {**os.environ, "ARTIAUG_CACHE": str(tmp_path / "cache")}
     assert subprocess.run(command(tmp_path / "a"), env=env, capture_output=True).returncode == 0
-    run = subprocess.Popen(command(tmp_path / "b"), env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                           text=True)
-    # interrupted while sampling, once a first sample is delivered
-    _interrupt(run, sig, lambda: bool(list((tmp_path / "b" / "out").glob("*-00[0-9]"))), "augment")
-    assert not [p for p in (tmp_path / "b").rglob("*.tmp")], "a staging file or folder was left"
+    for sig in (signal.SIGINT, signal.SIGTERM):  # interrupted while sampling, once one more sample is delivered
+        before = samples(tmp_path / "b")
+        run = subprocess.Popen(command(tmp_path / "b"), env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                               text=True)
+        _interrupt(run, sig, lambda before=before: samples(tmp_path / "b") > before, "augment")
+        assert not [p for p in (tmp_path / "b").rglob("*.tmp")], "a staging file or folder was left"
     assert subprocess.run(command(tmp_path / "b"), env=env, capture_output=True).returncode == 0
 
     def delivered(root: Path) -> dict[str, bytes]:

@@ -13,11 +13,13 @@ from artiaug.decompose.convex import (
     cache_key,
     clip_triangles,
     convex_parts,
+    decimated,
     decompose_mesh,
     fidelity,
     link_mesh,
     outer_mask,
     plane_equations,
+    refit_points,
     sample_outer_surface,
     sample_surface,
 )
@@ -416,3 +418,30 @@ def test_a_part_stored_at_another_angle_is_posed_back_and_its_limits_counted_fro
                                   {"b": {"link_0": found}})
     k = names.index("joint_0")
     assert limits[1, k] == pytest.approx(limits[0, k], abs=0.05)  # the same range, from the same rest
+
+
+def test_a_link_denser_than_the_face_budget_is_decimated_close_to_its_surface():
+    sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.1)  # 20480 faces
+    vertices, faces = decimated(sphere.vertices, sphere.faces, most=2000)
+    assert 1900 <= len(faces) <= 2000
+    radius = np.linalg.norm(vertices, axis=1)
+    assert np.abs(radius - 0.1).max() < 0.002  # within 2% of the radius
+    same = decimated(sphere.vertices, sphere.faces, most=len(sphere.faces))
+    assert same[0] is sphere.vertices and same[1] is sphere.faces
+
+
+def test_refitting_keeps_the_triangles_inside_a_piece_whole_with_the_corners_clipping_gives():
+    """A piece of a sphere cut by a plane: the triangles inside it, many on its boundary, are kept without
+    clipping, and the refitted points are the very ones clipping every triangle gives."""
+    from artiaug.simready import convex_hull
+
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.1)
+    vertices, faces = np.asarray(sphere.vertices), np.asarray(sphere.faces)
+    piece = convex_hull(vertices[vertices[:, 0] < 0.03], 0.0)
+    margin = 2e-4
+    planes = np.unique(np.round(plane_equations(piece), 9), axis=0)
+    planes[:, 3] += margin
+    clipped = np.unique(clip_triangles(vertices[faces], planes), axis=0)
+    refitted = refit_points(vertices, faces, piece, margin)
+    np.testing.assert_array_equal(refitted, clipped)
+    assert 0.5 * len(vertices) < len(refitted) < len(vertices) + 200

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from artiaug.asset import Asset
-from artiaug.errors import SettingsError, check_number
+from artiaug.errors import SettingsError, check_number, check_seed
 from artiaug.simready import Hull, convex_hull
 
 log = logging.getLogger(__name__)
@@ -77,7 +77,7 @@ class DecomposeConfig:
             check_number(getattr(self, name), name, at_least=1)
         check_number(self.min_thickness, "min_thickness", at_least=0.0, below=1.0)
         check_number(self.refit_margin, "refit_margin", at_least=0.0, below=1.0)
-        check_number(self.seed, "seed", at_least=0)
+        check_seed(self.seed)
         if self.coacd:
             _check_coacd(self.coacd)
 
@@ -204,6 +204,24 @@ def cache_key(mesh: LinkMesh, config: DecomposeConfig, diagonal: float) -> str:
     return digest.hexdigest()
 
 
+MAX_FACES = 100_000
+"""Most faces of a link that CoACD cuts and its pieces are refitted to: a denser link (a scan, a finely
+subdivided part) is decimated to this many first, which bounds the cost of both. The densest link of
+the shared PartNet-Mobility objects has 33k."""
+
+
+def decimated(vertices: np.ndarray, faces: np.ndarray, most: int = MAX_FACES) -> tuple[np.ndarray, np.ndarray]:
+    """``vertices`` (V, 3) float64, metres, and ``faces`` (F, 3) int64 as they are where F is at most ``most``,
+    else decimated to ``most`` faces by quadric edge collapse (trimesh's, through fast-simplification)."""
+    if len(faces) <= most:
+        return vertices, faces
+    import trimesh
+
+    sparse = trimesh.Trimesh(vertices, faces, process=False).simplify_quadric_decimation(face_count=most)
+    log.info("a link of %d faces is decimated to %d before it is cut into pieces", len(faces), len(sparse.faces))
+    return np.asarray(sparse.vertices, np.float64), np.asarray(sparse.faces, np.int64)
+
+
 def decompose_mesh(mesh: LinkMesh, config: DecomposeConfig, diagonal: float) -> list[Hull]:
     """Convex pieces of one link, each closed and at least ``config.min_thickness * diagonal`` thick.
 
@@ -214,6 +232,7 @@ def decompose_mesh(mesh: LinkMesh, config: DecomposeConfig, diagonal: float) -> 
     contains (:func:`refit_points`), which removes the padding of the remeshing.
     ``diagonal`` is the object's bounding-box diagonal in metres. A mesh CoACD
     cannot cut (too few faces, or CoACD fails) gives its convex hull as one piece.
+    A link of more than :data:`MAX_FACES` faces is cut and refitted decimated.
     """
     import coacd
 
@@ -221,7 +240,7 @@ def decompose_mesh(mesh: LinkMesh, config: DecomposeConfig, diagonal: float) -> 
     parts = convex_parts(mesh, config.max_convex_hull)
     if parts is not None:
         return [convex_hull(p, thickness) for p in parts]
-    vertices, faces = mesh.vertices, mesh.faces
+    vertices, faces = decimated(mesh.vertices, mesh.faces)
     if len(faces) < 4 or len(vertices) < 4:
         return [convex_hull(vertices, thickness)] if len(vertices) else []
     coacd.set_log_level("error")
@@ -264,8 +283,29 @@ def refit_points(vertices: np.ndarray, faces: np.ndarray, piece: Hull, margin: f
     planes = np.unique(np.round(plane_equations(piece), 9), axis=0)
     planes[:, 3] += margin
     tri = tri[near]
-    chunks = [clip_triangles(tri[i:i + _CLIP_CHUNK], planes) for i in range(0, len(tri), _CLIP_CHUNK)]
+    inside = _inside(piece, tri) if margin > CLEAR else np.zeros(len(tri), bool)
+    rest = tri[~inside]
+    chunks = [tri[inside].reshape(-1, 3),
+              *(clip_triangles(rest[i:i + _CLIP_CHUNK], planes) for i in range(0, len(rest), _CLIP_CHUNK))]
     return np.unique(np.concatenate(chunks), axis=0)
+
+
+CLEAR = 1e-6
+"""Metres: the least margin at which :func:`refit_points` keeps the triangles inside a piece whole without
+clipping them (they lie ``margin`` inside every grown plane, so clipping would keep every corner as it is)."""
+
+
+def _inside(piece: Hull, triangles: np.ndarray) -> np.ndarray:
+    """(T,) bool: whether all three corners of each of the (T, 3, 3) ``triangles`` lie in ``piece``. A hull
+    of a smooth surface has thousands of faces; a point location in its Delaunay tetrahedra costs the same
+    for any number."""
+    from scipy.spatial import Delaunay, QhullError
+
+    try:
+        cells = Delaunay(piece.vertices)
+    except QhullError:  # a flat piece: nothing lies inside it
+        return np.zeros(len(triangles), bool)
+    return (cells.find_simplex(triangles.reshape(-1, 3)) >= 0).reshape(len(triangles), 3).all(axis=1)
 
 
 def clip_triangles(triangles: np.ndarray, planes: np.ndarray) -> np.ndarray:

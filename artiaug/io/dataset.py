@@ -37,6 +37,12 @@ def read_meta(folder: Path) -> dict:
     return meta
 
 
+def category_of(meta: dict) -> str:
+    """The category a :func:`read_meta` record names (``model_cat``); "" where it names none (no
+    meta.json, no ``model_cat``, null or empty)."""
+    return meta.get("model_cat") or ""
+
+
 def read_semantics(folder: Path) -> dict[str, tuple[str, str]]:
     """``semantics.txt`` lines ``link_0 hinge leg`` -> {link name: (motion, label)} ({} if absent)."""
     path = folder / "semantics.txt"
@@ -61,12 +67,15 @@ def load_object(folder: Path) -> Asset:
                            fix="give a PartNet-Mobility object folder (dataset/<id>/)")
     meta = read_meta(folder)
     asset = read_urdf(urdf, folder)
+    if not any(link.visuals for link in asset.links.values()):
+        raise DatasetError("no link has any geometry: there is nothing to simulate", path=urdf,
+                           element="<visual>", fix="give the links their visual meshes")
     for name, (motion, label) in read_semantics(folder).items():
         if name in asset.links:
             asset.links[name].motion = motion
             asset.links[name].label = label
     asset.object_id = folder.name
-    asset.category = str(meta.get("model_cat", ""))
+    asset.category = category_of(meta)
     asset.meta = meta
     return asset
 
@@ -104,11 +113,15 @@ def find_objects(data: Path, category: str | None) -> tuple[list[Path], list[Ski
         except ArtiaugError as exc:
             skipped.append(Skip(folder, str(exc)))
             continue
-        cat = str(meta.get("model_cat", ""))
+        cat = category_of(meta)
         if category and cat.lower() != category.lower():
             if folders == [data]:
                 raise DatasetError(f"object is a '{cat or 'unknown'}', not a '{category}'", path=data / "meta.json",
-                                   element="model_cat", fix=f"pass --category {cat} or another object")
+                                   element="model_cat", fix=f"pass --category {cat} or another object" if cat else
+                                   'write its category in meta.json, e.g. {"model_cat": "Scissors"}')
+            if not cat:  # of no category: perhaps of this one, so the user is told why it was not taken
+                skipped.append(Skip(folder, "meta.json names no category (model_cat), so it cannot be told to be a "
+                                            f"'{category}'"))
             continue
         found.append(folder)
     return found, skipped

@@ -242,15 +242,17 @@ def write_asset(sim: SimReadyAsset, out: Path, *, force: bool = False, provenanc
     runs to one output one reports it exists and none is lost.
     """
     out = Path(out).resolve()
+    if out.exists() and not out.is_dir():  # --force replaces an asset folder, never a file
+        raise ExportError("is a file, not an asset folder", path=out, fix="choose an output folder, not a file")
     if out.exists() and not force:
         raise ExportError("output folder already exists", path=out, fix="pass --force to replace it")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
+        _clear_stale_staging(out)
+        staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.{os.getpid()}.", suffix=".tmp", dir=out.parent))
     except OSError as exc:
-        raise ExportError(f"cannot create the folder above it: {exc.strerror or exc}", path=out,
+        raise ExportError(f"cannot create the folder above it or write in it: {exc.strerror or exc}", path=out,
                           fix="choose an output whose parent is a writable folder") from exc
-    _clear_stale_staging(out)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.{os.getpid()}.", suffix=".tmp", dir=out.parent))
     try:
         _write_folder(sim, staging / "asset", provenance or {}, mjcf)
         if check is not None:

@@ -27,10 +27,11 @@ def resolve_inside(reference: str, base: Path, root: Path, *, referrer: Path, el
     return resolved
 
 
-def keep_apart(output: Path, option: str, inputs: dict[str, Path | None], *, may_hold: bool = False) -> None:
-    """Refuse an ``output`` folder (named by ``option``) that is one of ``inputs`` (option -> folder),
-    lies inside one, or (unless ``may_hold``: a folder that is only added to, never replaced) holds
-    one: writing into it would mix with what is read, replacing it would delete it.
+def keep_apart(output: Path, option: str, inputs: dict[str, Path | None], *, may_hold: bool = False,
+               file: bool = False) -> None:
+    """Refuse an ``output`` folder (a ``file``, where it is one; named by ``option``) that is one of
+    ``inputs`` (option -> folder), lies inside one, or (unless ``may_hold``: a folder that is only added
+    to, never replaced) holds one: writing into it would mix with what is read, replacing it would delete it.
 
     Raises :class:`ExportError` naming both folders and options; inputs that are None are skipped.
     """
@@ -47,6 +48,6 @@ def keep_apart(output: Path, option: str, inputs: dict[str, Path | None], *, may
             how = "holds"
         else:
             continue
-        where = "outside it" if may_hold else "outside it and not above it"
+        where = "outside it" if may_hold or file else "outside it and not above it"
         raise ExportError(f"{how} the {name} folder {src}" if how != "is" else f"is the {name} folder",
-                          path=out, element=option, fix=f"choose a {option} folder {where}")
+                          path=out, element=option, fix=f"choose a {option} {'file' if file else 'folder'} {where}")

@@ -116,10 +116,12 @@ def _read_joint(node: etree._Element, path: Path) -> Joint:
     if jtype in ("revolute", "prismatic"):
         if limit is None:
             raise UrdfError(f"a {jtype} joint needs <limit lower=... upper=...>", path=path, element=element,
-                            fix="add the limits, or make the joint continuous")
+                            fix="add the limits" + (", or make the joint continuous" if jtype == "revolute" else ""))
         if limit.get("lower") is None or limit.get("upper") is None:  # URDF reads a missing one as 0
             raise UrdfError(f"a {jtype} joint's <limit> needs both lower and upper", path=path,
-                            element=f"{element} <limit>", fix="give both, or make the joint continuous or fixed")
+                            element=f"{element} <limit>",
+                            fix="give both, or make the joint " + ("continuous or " if jtype == "revolute" else "")
+                                + "fixed")
         lower = _scalar(limit, "lower", 0.0, path, f"{element} <limit>")
         upper = _scalar(limit, "upper", 0.0, path, f"{element} <limit>")
         if lower > upper:
@@ -157,6 +159,8 @@ def _primitive(geometry: etree._Element, path: Path, element: str) -> SurfaceMes
     if (sizes < 0).any():
         raise UrdfError(f"a {geometry[0].tag} with a negative size {sizes.tolist()}", path=path, element=element,
                         fix="give sizes >= 0")
+    if (sizes == 0).any() and sph is None:  # a sphere of radius 0 has no area: _sane leaves it out, saying so
+        log.warning("%s: %s: a %s with a zero size %s is flat", path, element, geometry[0].tag, sizes.tolist())
     return SurfaceMesh(vertices=np.asarray(mesh.vertices), faces=np.asarray(mesh.faces))
 
 
@@ -248,13 +252,20 @@ FARTHEST = 1e4
 """Metres: no articulated object reaches this far from its origin; a mesh that does has the wrong units or scale."""
 
 
+SPREAD = 1e4
+"""No visual of an object reaches farther from its origin than this many times the median size of its visuals
+(their bounding-box diagonals): a sliver 5 km out on a 10 cm object is a unit or scale error, not a part."""
+
+
 def _sane(placed: list[tuple[str, str, Visual]], path: Path) -> list[tuple[str, str, Visual]]:
     """The placed visuals (link, element, visual) whose geometry simulators can use: one that is not
-    finite, or reaches :data:`FARTHEST` metres from the origin (a vertex at 1e30, a scale of 1e150),
-    is a :class:`MeshError`; one with no area at all (every triangle collapsed: a sphere of radius 0,
-    a scale of 1e-300) is left out with a warning."""
-    kept = []
-    for name, element, visual in placed:
+    finite, or reaches :data:`FARTHEST` metres, or :data:`SPREAD` times the median size of the
+    object's visuals, from the origin (a vertex at 1e30, a scale of 1e150), is a :class:`MeshError`;
+    one with no area at all (every triangle collapsed: a sphere of radius 0, a scale of 1e-300) is
+    left out with a warning, and a link all of whose visuals are so is a :class:`MeshError` (the part
+    would vanish from the asset)."""
+    measured = []
+    for _, element, visual in placed:
         v = visual.mesh.vertices
         where = visual.source or path
         if not np.isfinite(v).all():
@@ -266,8 +277,22 @@ def _sane(placed: list[tuple[str, str, Visual]], path: Path) -> list[tuple[str, 
                             fix="check the mesh's units, its <mesh scale> and the <origin>")
         area = float(trimesh.triangles.area(v[visual.mesh.faces]).sum())
         size = float(np.linalg.norm(np.ptp(v, axis=0))) if len(v) else 0.0
-        if size == 0.0 or not area > 1e-12 * size**2:
+        measured.append((reach, size, size > 0.0 and area > 1e-12 * size**2))
+    sizes = [size for _, size, has_area in measured if has_area]
+    median = float(np.median(sizes)) if sizes else 0.0
+    kept, emptied = [], {}
+    for (name, element, visual), (reach, _, has_area) in zip(placed, measured, strict=True):
+        if median > 0.0 and reach > SPREAD * median:
+            raise MeshError(f"the mesh reaches {reach:.3g} m from the object's origin, {reach / median:.3g} times "
+                            f"the median size of its visuals ({median:.3g} m)", path=visual.source or path,
+                            element=element, fix="check the mesh's units, its <mesh scale> and the <origin>")
+        if not has_area:
             log.warning("%s: %s: the mesh has no area (every triangle collapsed); it is left out", path, element)
+            emptied.setdefault(name, element)
             continue
         kept.append((name, element, visual))
+    for name, element in emptied.items():
+        if not any(n == name for n, _, _ in kept):
+            raise MeshError(f"every visual of link '{name}' has no area, so the part would vanish", path=path,
+                            element=element, fix="check the <mesh scale> and the geometry's sizes of its visuals")
     return kept

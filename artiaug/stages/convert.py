@@ -61,6 +61,9 @@ def convert(object_dir: Path, out: Path, *, config: SimReadyConfig | None = None
     keep_apart(out, "OUT_DIR", {"OBJECT_DIR": object_dir})
     note("reading")
     asset = load_object(object_dir)
+    if not asset.category:
+        log.warning("%s: meta.json names no category (model_cat): the default settings apply, and the written "
+                    "meta.json names none either", Path(object_dir) / "meta.json")
     config = config or SimReadyConfig()
     provenance: dict = {"stage": "convert", "source": str(Path(object_dir).resolve()), "collision": collision}
     if collision == "hull":

@@ -31,6 +31,8 @@ from artiaug.deform.network import (
     select_device,
 )
 from artiaug.deform.train import TrainConfig, mean_fit, prepare_pairs, train
+from artiaug.errors import ArtiaugError
+from artiaug.io.paths import keep_apart
 from artiaug.io.pieces import read_correspondence, read_object_pieces
 from artiaug.io.workfolder import MODEL_FILE, TRAIN_FILE, current, digest, write_json
 from artiaug.physics import ShotPhysics
@@ -176,7 +178,11 @@ def pretrain(out: Path, *, pairs: int = 400, data: Path | None = None, categorie
              per_category: int = 100, config: TrainConfig | None = None, device: str = "auto",
              progress: EpochProgress | None = None) -> dict:
     """Train a basis network from scratch on the transfer corpus; write ``out`` and ``out``.json."""
-
+    out = Path(out)
+    keep_apart(out, "--out", {"--data": data}, file=True)
+    if out.is_dir() or out.suffix == ".json":  # the record is written beside it, as OUT.json
+        raise ArtiaugError("is a folder" if out.is_dir() else "ends in .json, the name of the record beside it",
+                           path=out, element="--out", fix="name a checkpoint file, such as bases.pt")
     config = config or TrainConfig()
     start = time.perf_counter()
     corpus = [(p.source, p.target) for p in make_corpus(pairs, config.seed)]
@@ -190,7 +196,6 @@ def pretrain(out: Path, *, pairs: int = 400, data: Path | None = None, categorie
     history = train(network, prepared, config, select_device(device), progress)
     record = _record("pretrain", config, network, history,
                      {"corpus": counts, "total_seconds": round(time.perf_counter() - start, 1)})
-    out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out, network.cpu(), record)
     write_json(out.with_suffix(".json"), record)

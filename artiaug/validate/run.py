@@ -569,9 +569,9 @@ def sweep(model, config: ValidateConfig, report: AssetReport, reference: StartDe
     rest = model.qpos0.copy()
     for j in joints:
         rest[j.qpos] = j.rest
-    if reference is not None:
+    if reference is not None:  # how far apart each seat is: measured here only where the sweep does not
         pairs = seat_pairs(reference)
-        apart = seat_contacts(model, data, rest, pairs, SEAT_REACH * diagonal)
+        apart = {} if config.seat else seat_contacts(model, data, rest, pairs, SEAT_REACH * diagonal)
         report.seats = {f"{a}|{b}": apart[(a, b)].depth / diagonal if (a, b) in apart else 0.0
                         for a, b in sorted(pairs)}
     report.rest_contacts = {}
@@ -590,8 +590,9 @@ def sweep(model, config: ValidateConfig, report: AssetReport, reference: StartDe
         for e in found:
             p = penetration(e)
             bodies = _body_pair(model, e.contact.geoms)
-            if e.seat:
-                continue  # in report.seats, and the seat check below
+            if e.seat:  # the seat check below
+                report.seats["|".join(sorted((p.body_a, p.body_b)))] = e.contact.depth / diagonal
+                continue
             if e.start:
                 if e.new > tol and (bodies not in starts or p.depth > starts[bodies].depth):
                     starts[bodies] = p
