@@ -51,6 +51,15 @@ def test_convert_preserves_geometry_and_joints(converted: dict[str, tuple[Path, 
         assert_same_shape_and_joints(load_object(source), read_urdf(out / "mobility.urdf"))
 
 
+def test_no_shared_link_is_dense_enough_to_be_decimated_before_it_is_cut(shared_dataset: Path):
+    """So the decimation of dense links changes no decomposition of the shared set."""
+    from artiaug.decompose.convex import MAX_FACES, link_mesh
+
+    folders, _ = find_objects(shared_dataset, None)
+    densest = max(len(link_mesh(asset, name).faces) for asset in map(load_object, folders) for name in asset.links)
+    assert 10_000 < densest <= MAX_FACES
+
+
 def test_converted_textures_are_copied_and_referenced(converted: dict[str, tuple[Path, Path]]):
     _, out = converted["10449"]
     mtls = [p.read_text() for p in (out / "textured_objs").glob("*.mtl")]

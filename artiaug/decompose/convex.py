@@ -206,8 +206,8 @@ def cache_key(mesh: LinkMesh, config: DecomposeConfig, diagonal: float) -> str:
 
 MAX_FACES = 100_000
 """Most faces of a link that CoACD cuts and its pieces are refitted to: a denser link (a scan, a finely
-subdivided part) is decimated to this many first, which bounds the cost of both. The densest link of
-the shared PartNet-Mobility objects has 33k."""
+subdivided part) is decimated to this many first, which bounds the cost of both. No link of the shared
+PartNet-Mobility objects has as many (``tests/test_shared_dataset.py``)."""
 
 
 def decimated(vertices: np.ndarray, faces: np.ndarray, most: int = MAX_FACES) -> tuple[np.ndarray, np.ndarray]:
