@@ -51,6 +51,7 @@ from artiaug.simready import SimReadyConfig
 from artiaug.stages import convert as convert_stage
 from artiaug.stages import decompose as decompose_stage
 from artiaug.stages import ingest as ingest_stage
+from artiaug.stages.engine import engine
 from artiaug.validate import ValidateConfig
 from artiaug.validate.report import Contacts, Others
 
@@ -674,8 +675,6 @@ def augment(
 def _engine(jobs: int, ray: bool, address: str | None) -> Iterator[Any]:
     """The engine of ``--jobs``/``--ray``/``--ray-address`` (:func:`artiaug.stages.engine.engine`), closed on the
     way out: stopped at once on an interrupt or an error, so no queued attempt runs on."""
-    from artiaug.stages.engine import engine
-
     workers = engine(jobs, ray, address)
     try:
         yield workers

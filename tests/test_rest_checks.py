@@ -18,7 +18,7 @@ from artiaug.simready import SimReadyConfig, convex_hull, make_sim_ready
 from artiaug.stages.sample import piece_thickness
 from artiaug.validate import AssetReport, ValidateConfig, validate_asset
 from artiaug.validate.memory import piece_model
-from artiaug.validate.run import _diagonal, dynamics, excesses
+from artiaug.validate.run import dynamics, excesses, model_diagonal
 
 CONFIG = ValidateConfig(pybullet=False)
 R, DEPTH = 0.02, 0.008  # barrel radius; how deep the barrel sits in its knuckle, metres
@@ -54,7 +54,7 @@ def _failing(asset, pieces, owner) -> list[tuple[str, str]]:
     pm = piece_model(asset, pieces, owner)
     data = mujoco.MjData(pm.model)
     mujoco.mj_kinematics(pm.model, data)
-    tol = CONFIG.tolerance * _diagonal(pm.model, data)
+    tol = CONFIG.tolerance * model_diagonal(pm.model, data)
     return sorted({tuple(sorted(int(pm.geom_piece[g]) for g in e.contact.geoms))
                    for e in excesses(pm.model, CONFIG) if e.new > tol})
 
@@ -69,7 +69,7 @@ def test_a_new_contact_as_deep_elsewhere_on_the_same_bodies_fails():
     pm = piece_model(asset, pieces, owner)
     data = mujoco.MjData(pm.model)
     mujoco.mj_kinematics(pm.model, data)
-    assert DEPTH > 2 * CONFIG.tolerance * _diagonal(pm.model, data)
+    assert DEPTH > 2 * CONFIG.tolerance * model_diagonal(pm.model, data)
     assert _failing(asset, pieces, owner) == [(4, 5)]  # the arm in the wall; the barrel still passes
 
 
@@ -87,7 +87,7 @@ def test_the_barrel_does_not_jam_the_driven_lid_but_the_arm_does():
         report = AssetReport(path="hinge")
         data = mujoco.MjData(pm.model)
         mujoco.mj_kinematics(pm.model, data)
-        report.diagonal = _diagonal(pm.model, data)
+        report.diagonal = model_diagonal(pm.model, data)
         dynamics(pm.model, CONFIG, report)
         check = report.check("dynamics")
         assert check.passed != jams, check.detail
@@ -189,7 +189,7 @@ def test_a_part_resting_at_its_stop_deeper_than_the_reference_settles_where_cont
     after = piece_model(settled_asset, moved, owner).model
     data = mujoco.MjData(after)
     mujoco.mj_kinematics(after, data)
-    assert not excesses(after, CONFIG, reference, 0.5 * CONFIG.tolerance * _diagonal(after, data), sweeps=False)
+    assert not excesses(after, CONFIG, reference, 0.5 * CONFIG.tolerance * model_diagonal(after, data), sweeps=False)
     shy, _, _ = settle(asset, pieces, owner, CONFIG, reference, steps=20)  # a finer step stops no later
     assert shy.joint("hinge").upper >= joint.upper
 
@@ -218,7 +218,7 @@ def test_a_contact_only_when_two_legs_fold_trims_one_leg_or_is_left_out_by_the_s
     pm = piece_model(asset, pieces, owner)
     data = mujoco.MjData(pm.model)
     mujoco.mj_kinematics(pm.model, data)
-    tol = CONFIG.tolerance * _diagonal(pm.model, data)
+    tol = CONFIG.tolerance * model_diagonal(pm.model, data)
     found = [e for e in excesses(pm.model, CONFIG) if e.new > tol]
     assert found and all(e.context != "rest" for e in found)
     trimmed = trim_limits(asset, pieces, owner, CONFIG)
@@ -245,7 +245,7 @@ def test_a_trim_at_a_share_of_the_tolerance_stops_where_contact_reaches_that_sha
     pm = piece_model(asset, pieces, owner)
     data = mujoco.MjData(pm.model)
     mujoco.mj_kinematics(pm.model, data)
-    tol = CONFIG.tolerance * _diagonal(pm.model, data)
+    tol = CONFIG.tolerance * model_diagonal(pm.model, data)
     lowers = {}
     for share in (1.0, 0.5):
         trimmed = trim_limits(asset, pieces, owner, CONFIG, share=share)

@@ -123,7 +123,7 @@ def _box_corners(model, data, g: int) -> np.ndarray:
     return (box[:3] + CORNERS * box[3:]) @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g]
 
 
-def _diagonal(model, data) -> float:
+def model_diagonal(model, data) -> float:
     """Bounding-box diagonal of every geom at the current pose, metres: a mesh by its vertices, a
     primitive (box, sphere, cylinder...) by the corners of its own bounding box (``geom_aabb``)."""
     import mujoco
@@ -441,7 +441,7 @@ def _by_state(model, config: ValidateConfig, reference: StartDepths | None, marg
     seats = seat_pairs(reference) if reference is not None and config.seat else set()
     if seats:
         mujoco.mj_kinematics(model, data)
-        reach = SEAT_REACH * _diagonal(model, data)
+        reach = SEAT_REACH * model_diagonal(model, data)
     for j, label, base in _starts(model, movable_joints(model), config):
         contacts = measure(model, data, base)
         found = []
@@ -659,7 +659,7 @@ def contact_free_limits(model, config: ValidateConfig, reference: StartDepths | 
 
     data = mujoco.MjData(model)
     mujoco.mj_kinematics(model, data)
-    tol = config.tolerance * _diagonal(model, data)
+    tol = config.tolerance * model_diagonal(model, data)
     bad: dict[str, list[float]] = {}  # per swept joint, its states beyond the cut (share of the tolerance)
     beyond: set[str] = set()  # joints with a state beyond the tolerance
     alone: set[str] = set()  # joints that fail with the others at rest
@@ -887,7 +887,7 @@ def validate_asset(folder: Path, config: ValidateConfig | None = None,
                 f"{model.nbody} bodies, {model.njnt} joints, {model.ngeom} geoms, limits as in the file")))
             data = mujoco.MjData(model)
             mujoco.mj_kinematics(model, data)
-            report.diagonal = _diagonal(model, data)
+            report.diagonal = model_diagonal(model, data)
             sweep(model, config, report, theirs, progress)
             dynamics(model, config, report, progress)
         if (folder / MJCF_NAME).is_file():

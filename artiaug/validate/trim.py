@@ -15,7 +15,7 @@ from artiaug.asset import Asset
 from artiaug.simready import Hull, reposed
 from artiaug.validate.memory import piece_model
 from artiaug.validate.report import ValidateConfig
-from artiaug.validate.run import StartDepths, _diagonal, contact_free_limits, excesses
+from artiaug.validate.run import StartDepths, contact_free_limits, excesses, model_diagonal
 
 Limits = dict[str, tuple[float, float]]
 """Joint name -> (lower, upper), radians or metres."""
@@ -95,7 +95,7 @@ def settle(asset: Asset, pieces: list[Hull], piece_link: list[str], config: Vali
         pm = piece_model(current, hulls, piece_link)
         data = mujoco.MjData(pm.model)
         mujoco.mj_kinematics(pm.model, data)
-        margin = 0.5 * config.tolerance * _diagonal(pm.model, data)  # as validation measures it
+        margin = 0.5 * config.tolerance * model_diagonal(pm.model, data)  # as validation measures it
         bodies = set()
         for e in excesses(pm.model, config, reference, margin, sweeps=False):
             bodies.update(pm.model.body(int(pm.model.geom_bodyid[g])).name for g in e.contact.geoms)
