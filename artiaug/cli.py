@@ -27,7 +27,7 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from artiaug.errors import ArtiaugError, check_number, check_seed
+from artiaug.errors import ArtiaugError, check_device, check_number, check_seed
 from artiaug.io.dataset import category_of, read_meta
 from artiaug.io.paths import keep_apart
 from artiaug.io.workfolder import (
@@ -57,7 +57,7 @@ from artiaug.validate.report import Contacts, Others
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Generate simulator-ready articulated objects from a few PartNet-Mobility examples.")
-console = Console(stderr=True)
+console = Console(stderr=True, soft_wrap=True)  # a line of text stays one line in a log
 
 WorkOption = Annotated[Path | None, typer.Option("--work", help="Work folder (default: work/<Category>).")]
 CategoryOption = Annotated[str | None, typer.Option("--category", help="Category, to find work/<Category>.")]
@@ -127,6 +127,8 @@ def _command(fn: Callable[..., Any]) -> Callable[..., Any]:
         main = threading.current_thread() is threading.main_thread()  # only there can a handler be set
         previous = signal.signal(signal.SIGTERM, _on_sigterm) if main else None
         try:
+            if "device" in kwargs:  # before any stage runs, not when the first one reaches for it
+                check_device(kwargs["device"])
             return fn(*args, **kwargs)
         except ArtiaugError as exc:
             console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
@@ -801,7 +803,7 @@ def evaluate(
 def tune(
     data: Annotated[Path, typer.Argument(help="PartNet-Mobility dataset/ folder.")],
     category: Annotated[str, typer.Option(help="Category (meta.json model_cat).")],
-    grid: Annotated[list[str], typer.Option(help="SETTING=VALUE,VALUE...: an [augment] field or table.field "
+    grid: Annotated[list[str], typer.Option(help="SETTING=VALUE,VALUE...: an \\[augment] field or table.field "
                                                  "(sync.spread=1,3,5); repeat for more settings.")],
     out: Annotated[Path | None, typer.Option(help="Output folder (default: out/tune/<Category>).")] = None,
     work: WorkOption = None,

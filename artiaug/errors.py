@@ -80,3 +80,11 @@ def check_seed(value: int, name: str = "seed") -> None:
     if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_SEED:
         raise SettingsError(f"{name} = {value!r} cannot be used", element=f"{name} (--{name.replace('_', '-')})",
                             fix=f"use an integer from 0 to {MAX_SEED}")
+
+
+def check_device(name: str) -> None:
+    """Raise :class:`SettingsError` unless ``name`` is a device the stages take: ``auto``, ``cpu``, ``cuda``
+    or ``cuda:N`` (whether it is there is the business of whoever selects it)."""
+    index = name[5:] if name.startswith("cuda:") else "0"
+    if name not in ("auto", "cpu", "cuda") and not (name.startswith("cuda:") and index.isdigit()):
+        raise SettingsError(f"device '{name}' cannot be used", element="--device", fix="use auto, cpu, cuda or cuda:N")

@@ -1,6 +1,7 @@
 import json
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
 from artiaug.cli import app
@@ -101,6 +102,23 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path):
     assert "error:" in result.output and "Traceback" not in result.output
     assert "joint 'hinge' <limit>" in " ".join(result.output.split())
     assert not (tmp_path / "out").exists()
+
+
+def test_a_device_that_cannot_be_used_is_one_line_before_any_stage_runs(tmp_path: Path):
+    import torch
+
+    from artiaug.deform.network import select_device
+    from artiaug.errors import SettingsError
+
+    for args in (["augment", "--category", "Scissors", "--device", "tpu"], ["train", "--device", "cuda:x"],
+                 ["pretrain", "--out", str(tmp_path / "b.pt"), "--device", "gpu"]):
+        result = runner.invoke(app, [*args, *(["--out", str(tmp_path / "out")] if args[0] == "augment" else [])])
+        assert result.exit_code == 2 and "--device" in result.output and "Traceback" not in result.output, args
+        assert len([line for line in result.output.splitlines() if line.strip()]) == 1, result.output
+    assert not (tmp_path / "out").exists() and not (tmp_path / "b.pt").exists()
+    if not torch.cuda.is_available():
+        with pytest.raises(SettingsError, match="no CUDA device"):
+            select_device("cuda")
 
 
 def test_augment_bad_input_is_one_line_and_writes_nothing(tmp_path: Path):

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from artiaug.errors import ArtiaugError
+from artiaug.errors import ArtiaugError, SettingsError, check_device
 
 
 @dataclass(frozen=True)
@@ -79,9 +79,17 @@ def normalise(points: np.ndarray) -> Frame:
 
 
 def select_device(name: str = "auto") -> torch.device:
-    """``auto``: the first CUDA device if there is one, else the CPU; otherwise the named device."""
+    """``auto``: the first CUDA device if there is one, else the CPU; otherwise the named device (``cpu``,
+    ``cuda``, ``cuda:N``), which must be there."""
+    check_device(name)
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise SettingsError(f"device '{name}' asked for, and torch sees no CUDA device", element="--device",
+                            fix="use --device auto or cpu")
+    if name.startswith("cuda:") and int(name[5:]) >= torch.cuda.device_count():
+        raise SettingsError(f"device '{name}' asked for, and torch sees {torch.cuda.device_count()} CUDA device(s)",
+                            element="--device", fix="use --device auto, cuda or a smaller index")
     return torch.device(name)
 
 
