@@ -12,6 +12,7 @@ import hashlib
 import json
 import os
 import tempfile
+import zipfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any, TypeVar
@@ -154,10 +155,17 @@ def read_record(path: Path, parse: Callable[[Any], T]) -> T:
                            fix=f"run 'artiaug {WRITERS.get(path.name, 'the stage that writes it')}' again") from exc
 
 
+def intact(artefact: Path) -> bool:
+    """Whether ``artefact`` is there and, an ``.npz``, a whole archive (a truncated one, left by a full disk
+    or a killed copy, has lost the directory at its end)."""
+    artefact = Path(artefact)
+    return artefact.exists() and (artefact.suffix != ".npz" or zipfile.is_zipfile(artefact))
+
+
 def current(record: Path, fingerprint: str, artefacts: Iterable[Path] = ()) -> dict | None:
     """The one resume rule of every stage: the stage's record file (``record``, JSON) as last written
     if it holds ``fingerprint`` (the :func:`digest` of the stage's inputs and settings) and every one
-    of its ``artefacts`` is there; None (the stage must run) otherwise, a broken record included."""
+    of its ``artefacts`` is :func:`intact`; None (the stage must run) otherwise, a broken record included."""
     record = Path(record)
     if not record.is_file():
         return None
@@ -167,4 +175,4 @@ def current(record: Path, fingerprint: str, artefacts: Iterable[Path] = ()) -> d
         return None
     if not isinstance(previous, dict) or previous.get("fingerprint") != fingerprint:
         return None
-    return previous if all(Path(a).exists() for a in artefacts) else None
+    return previous if all(intact(a) for a in artefacts) else None

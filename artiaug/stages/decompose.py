@@ -47,6 +47,7 @@ from artiaug.io.workfolder import (
     PIECES_DIR,
     current,
     digest,
+    intact,
     read_record,
     write_json,
 )
@@ -397,7 +398,7 @@ def _up_to_date(work: Path, fingerprint: str, found: list[LinkPieces]) -> list[T
     except (KeyError, TypeError):  # written by a version that recorded other fields
         return None
     files = [work / CORRESPONDENCE_DIR / t.reference / f"{t.other}.npz" for t in transfers]
-    return transfers if all(f.is_file() for f in files) else None
+    return transfers if all(intact(f) for f in files) else None
 
 
 def decompose(work: Path, config: DecomposeConfig | None = None, jobs: int | None = None,
