@@ -303,7 +303,7 @@ def _inside(piece: Hull, triangles: np.ndarray) -> np.ndarray:
 
     try:
         cells = Delaunay(piece.vertices)
-    except QhullError:  # a flat piece: nothing lies inside it
+    except (QhullError, ValueError):  # a flat piece, or too few corners: nothing lies inside it
         return np.zeros(len(triangles), bool)
     return (cells.find_simplex(triangles.reshape(-1, 3)) >= 0).reshape(len(triangles), 3).all(axis=1)
 

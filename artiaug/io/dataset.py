@@ -120,7 +120,7 @@ def find_objects(data: Path, category: str | None) -> tuple[list[Path], list[Ski
                                    element="model_cat", fix=f"pass --category {cat} or another object" if cat else
                                    'write its category in meta.json, e.g. {"model_cat": "Scissors"}')
             if not cat:  # of no category: perhaps of this one, so the user is told why it was not taken
-                skipped.append(Skip(folder, "meta.json names no category (model_cat), so it cannot be told to be a "
+                skipped.append(Skip(folder, "meta.json names no category (model_cat), so it is not taken as a "
                                             f"'{category}'"))
             continue
         found.append(folder)

@@ -294,5 +294,5 @@ def _sane(placed: list[tuple[str, str, Visual]], path: Path) -> list[tuple[str, 
     for name, element in emptied.items():
         if not any(n == name for n, _, _ in kept):
             raise MeshError(f"every visual of link '{name}' has no area, so the part would vanish", path=path,
-                            element=element, fix="check the <mesh scale> and the geometry's sizes of its visuals")
+                            element=element, fix="check the <mesh scale> and the sizes of its visuals")
     return kept
