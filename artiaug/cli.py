@@ -57,7 +57,9 @@ from artiaug.validate.report import Contacts, Others
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Generate simulator-ready articulated objects from a few PartNet-Mobility examples.")
-console = Console(stderr=True, soft_wrap=True)  # a line of text stays one line in a log
+# in a log (stderr not a terminal), a line of text stays one line and the closing tables get room for their
+# columns, where rich would lay them out at 80
+console = Console(stderr=True, soft_wrap=True, width=None if sys.stderr.isatty() else 160)
 
 WorkOption = Annotated[Path | None, typer.Option("--work", help="Work folder (default: work/<Category>).")]
 CategoryOption = Annotated[str | None, typer.Option("--category", help="Category, to find work/<Category>.")]
