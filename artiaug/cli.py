@@ -129,8 +129,11 @@ def _command(fn: Callable[..., Any]) -> Callable[..., Any]:
         main = threading.current_thread() is threading.main_thread()  # only there can a handler be set
         previous = signal.signal(signal.SIGTERM, _on_sigterm) if main else None
         try:
-            if "device" in kwargs:  # before any stage runs, not when the first one reaches for it
+            # options every command checks alike, before any stage runs, not when the first one reaches for them
+            if "device" in kwargs:
                 check_device(kwargs["device"])
+            if kwargs.get("seed") is not None:
+                check_seed(kwargs["seed"])
             return fn(*args, **kwargs)
         except ArtiaugError as exc:
             console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
@@ -229,8 +232,6 @@ def decompose(
     from dataclasses import replace
 
     _counts(1, max_pieces=max_pieces, jobs=jobs)
-    if seed is not None:
-        check_seed(seed)
     work = _work(work, category)
     ingested = ingest_stage.read_ingest(work)
     config = load_settings(ingested.category, settings).decompose
@@ -376,7 +377,6 @@ def pretrain(
 ) -> None:
     """Train the basis network from scratch on the transfer corpus."""
     _counts(1, pairs=pairs, per_category=per_category, epochs=epochs)
-    check_seed(seed)
     # deferred: it loads torch (seconds), which --help and the light commands do without
     from artiaug.deform.train import TrainConfig
     from artiaug.stages.train import pretrain as run
@@ -408,8 +408,6 @@ def train(
     from artiaug.stages.train import FINE_TUNE, fine_tune
 
     _counts(1, epochs=epochs)
-    if seed is not None:
-        check_seed(seed)
     work = _work(work, category)
     resolved = load_settings(ingest_stage.read_ingest(work).category, settings)
     config = replace(FINE_TUNE, epochs=epochs or resolved.train.epochs, lr=resolved.train.lr,
@@ -450,7 +448,6 @@ def demo_data(
 ) -> None:
     """Write procedural objects in PartNet-Mobility layout (no dataset needed)."""
     _counts(1, count=count)
-    check_seed(seed)
     with _progress("demo-data", count) as step:
         written = ingest_stage.demo_data(out, category, count, seed, force=force, progress=step)
     console.print(f"wrote {len(written)} {category} objects under {out}")
@@ -499,7 +496,6 @@ def sync(
     # deferred: it loads torch (seconds), which --help and the light commands do without
     from artiaug.stages.sync import sync as run
 
-    check_seed(seed)
     work = _work(work, category)
     members = _members(work)
     resolved = load_settings(ingest_stage.read_ingest(work).category, settings)

@@ -291,8 +291,9 @@ def _sane(placed: list[tuple[str, str, Visual]], path: Path) -> list[tuple[str, 
             emptied.setdefault(name, element)
             continue
         kept.append((name, element, visual))
+    shown = {name for name, _, _ in kept}
     for name, element in emptied.items():
-        if not any(n == name for n, _, _ in kept):
+        if name not in shown:
             raise MeshError(f"every visual of link '{name}' has no area, so the part would vanish", path=path,
                             element=element, fix="check the <mesh scale> and the sizes of its visuals")
     return kept
